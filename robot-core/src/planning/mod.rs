@@ -1,0 +1,10 @@
+//! Planning: the obstacle distance grid, A*, and readers for the benchmark suites it is
+//! judged on (the course's A* suite, Moving AI scenarios).
+
+pub mod astar;
+pub mod course_suite;
+pub mod distance;
+pub mod movingai;
+
+pub use astar::{Path, PlanError, Planner, PlannerConfig, PlannerConfigError};
+pub use distance::{DistanceTransform, ObstacleDistanceGrid};

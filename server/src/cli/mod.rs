@@ -1,0 +1,4 @@
+//! The `botlab` subcommands.
+
+pub mod astar_test;
+pub mod movingai;
