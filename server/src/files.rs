@@ -30,7 +30,10 @@ mod tests {
     #[test]
     fn missing_map_names_the_file() {
         let e = read_map(Path::new("/nonexistent/botlab/x.map")).expect_err("missing");
-        assert!(format!("{e:#}").contains("/nonexistent/botlab/x.map"), "{e:#}");
+        assert!(
+            format!("{e:#}").contains("/nonexistent/botlab/x.map"),
+            "{e:#}"
+        );
     }
 
     #[test]

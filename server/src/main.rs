@@ -9,7 +9,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "botlab", version, about = "The MBot's software: autonomy, tools and benchmarks")]
+#[command(
+    name = "botlab",
+    version,
+    about = "The MBot's software: autonomy, tools and benchmarks"
+)]
 struct Args {
     #[command(subcommand)]
     command: Command,

@@ -53,7 +53,10 @@ mod tests {
     #[test]
     fn summary_of_known_sample() {
         let s = Summary::of(&[4.0, 1.0, 3.0, 2.0]).expect("non-empty");
-        assert_eq!((s.n, s.min, s.max, s.median, s.mean), (4, 1.0, 4.0, 2.5, 2.5));
+        assert_eq!(
+            (s.n, s.min, s.max, s.median, s.mean),
+            (4, 1.0, 4.0, 2.5, 2.5)
+        );
         assert!((s.std - 1.25f64.sqrt()).abs() < 1e-12);
         assert_eq!(Summary::of(&[7.0]).expect("non-empty").median, 7.0);
         assert!(Summary::of(&[]).is_none());

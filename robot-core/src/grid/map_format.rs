@@ -284,23 +284,38 @@ mod tests {
         );
         let e = parse_error("0 0 2 2 0.1\n1 2 \n3 \n");
         assert_eq!(e.line, 3);
-        assert!(matches!(e.kind, MapParseErrorKind::RowLength { found: 1, .. }));
+        assert!(matches!(
+            e.kind,
+            MapParseErrorKind::RowLength { found: 1, .. }
+        ));
         let e = parse_error("0 0 2 2 0.1\n1 2 \n3 4 5\n");
         assert_eq!(e.line, 3);
-        assert!(matches!(e.kind, MapParseErrorKind::RowLength { found: 3, .. }));
+        assert!(matches!(
+            e.kind,
+            MapParseErrorKind::RowLength { found: 3, .. }
+        ));
         let e = parse_error("0 0 2 2 0.1\n1 x \n3 4\n");
         assert_eq!(e.line, 2);
-        assert!(matches!(e.kind, MapParseErrorKind::NotAnInteger { column: 1, .. }));
+        assert!(matches!(
+            e.kind,
+            MapParseErrorKind::NotAnInteger { column: 1, .. }
+        ));
         let e = parse_error("0 0 2 2 0.1\n1 2\n3 128\n");
         assert_eq!(e.line, 3);
-        assert!(matches!(e.kind, MapParseErrorKind::OutOfRange { value: 128, .. }));
+        assert!(matches!(
+            e.kind,
+            MapParseErrorKind::OutOfRange { value: 128, .. }
+        ));
         assert!(matches!(
             parse_error("0 0 2 2 0.1\n1 2\n-129 0\n").kind,
             MapParseErrorKind::OutOfRange { value: -129, .. }
         ));
         let e = parse_error("0 0 2 3 0.1\n1 2\n3 4\n");
         assert_eq!(e.line, 4);
-        assert!(matches!(e.kind, MapParseErrorKind::MissingRows { found: 2, .. }));
+        assert!(matches!(
+            e.kind,
+            MapParseErrorKind::MissingRows { found: 2, .. }
+        ));
         assert_eq!(
             parse_error("0 0 1 1 0.1\n1\n\n7\n"),
             MapParseError {
@@ -323,7 +338,10 @@ mod tests {
         ] {
             let e = parse_error(&format!("{header}\n"));
             assert_eq!(e.line, 1, "{header}");
-            assert!(matches!(e.kind, MapParseErrorKind::Geometry(_)), "{header}: {e}");
+            assert!(
+                matches!(e.kind, MapParseErrorKind::Geometry(_)),
+                "{header}: {e}"
+            );
         }
         assert!(matches!(
             parse_error("0 0 -3 10 0.05\n").kind,
@@ -331,7 +349,10 @@ mod tests {
         ));
         assert!(matches!(
             parse_error("0 zero 3 10 0.05\n").kind,
-            MapParseErrorKind::HeaderField { field: "origin_y", .. }
+            MapParseErrorKind::HeaderField {
+                field: "origin_y",
+                ..
+            }
         ));
     }
 

@@ -2,12 +2,11 @@
 //! keeps paths away from walls, and a connected-components check that rejects unreachable goals
 //! in constant time.
 
-use super::distance::{DistanceTransform, ObstacleDistanceGrid, NEIGHBOURS_8};
+use super::distance::{DistanceTransform, ObstacleDistanceGrid};
+use super::search::{self, CostGrid, Query, Scratch, FORBIDDEN};
 use crate::geometry::Point2;
-use crate::grid::{OccupancyGrid, LOG_ODDS_UNKNOWN};
+use crate::grid::{Cell, OccupancyGrid, LOG_ODDS_UNKNOWN};
 use serde::{Deserialize, Serialize};
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
 use thiserror::Error;
 
 /// Parameters of the planner.
@@ -132,8 +131,6 @@ pub struct Path {
     pub expansions: u64,
 }
 
-/// Marks a forbidden cell in [`Planner::penalty`].
-const FORBIDDEN: f32 = f32::INFINITY;
 /// Component label of forbidden cells.
 const NO_COMPONENT: u32 = 0;
 
@@ -144,10 +141,10 @@ pub struct Planner {
     config: PlannerConfig,
     grid: OccupancyGrid,
     distances: ObstacleDistanceGrid,
-    /// The cost of entering each cell beyond its step length, or [`FORBIDDEN`].
-    penalty: Vec<f32>,
+    costs: CostGrid,
+    /// Connected components of the traversable cells, by padded index.
     components: Vec<u32>,
-    search: SearchScratch,
+    scratch: Scratch,
 }
 
 impl Planner {
@@ -155,22 +152,23 @@ impl Planner {
     pub fn new(grid: &OccupancyGrid, config: PlannerConfig) -> Result<Self, PlannerConfigError> {
         config.validate()?;
         let distances = ObstacleDistanceGrid::new(grid, config.distance_transform);
-        let penalty = grid
-            .cells()
-            .iter()
-            .zip(distances.distances_m())
-            .map(|(&log_odds, &d)| cell_penalty(&config, log_odds, d))
-            .collect();
-        let mut planner = Self {
-            components: Vec::new(),
-            search: SearchScratch::new(grid.cells().len()),
+        let costs = CostGrid::new(
+            grid.width(),
+            grid.height(),
+            grid.cells()
+                .iter()
+                .zip(distances.distances_m())
+                .map(|(&log_odds, &d)| cell_penalty(&config, log_odds, d)),
+        );
+        let components = label_components(&costs, config.allow_corner_cutting);
+        Ok(Self {
+            scratch: Scratch::new(costs.len()),
             config,
             grid: grid.clone(),
             distances,
-            penalty,
-        };
-        planner.components = planner.label_components();
-        Ok(planner)
+            costs,
+            components,
+        })
     }
 
     /// The configuration in use.
@@ -193,41 +191,55 @@ impl Planner {
         self.traversable_index(p).is_some()
     }
 
+    /// The (unpadded) index of the cell containing `p` when the robot may stand there.
     fn traversable_index(&self, p: Point2) -> Option<usize> {
-        if !p.is_finite() {
-            return None;
-        }
-        self.grid
-            .index(self.grid.cell_of(p))
-            .filter(|&i| self.penalty[i] != FORBIDDEN)
+        self.cell_index(p)
+            .filter(|&i| self.costs.passable(self.costs.pad(i)))
+    }
+
+    fn cell_index(&self, p: Point2) -> Option<usize> {
+        p.is_finite()
+            .then(|| self.grid.index(self.grid.cell_of(p)))
+            .flatten()
     }
 
     /// Plans from `start` to `goal` (map frame, metres).
     pub fn plan(&mut self, start: Point2, goal: Point2) -> Result<Path, PlanError> {
-        let cell_index = |p: Point2| {
-            p.is_finite()
-                .then(|| self.grid.index(self.grid.cell_of(p)))
-                .flatten()
-        };
-        let start_index = cell_index(start).ok_or(PlanError::StartOutsideMap)?;
-        let goal_index = cell_index(goal).ok_or(PlanError::GoalOutsideMap)?;
-        if self.penalty[start_index] == FORBIDDEN {
+        let start_index = self.cell_index(start).ok_or(PlanError::StartOutsideMap)?;
+        let goal_index = self.cell_index(goal).ok_or(PlanError::GoalOutsideMap)?;
+        let (start_padded, goal_padded) = (self.costs.pad(start_index), self.costs.pad(goal_index));
+        if !self.costs.passable(start_padded) {
             return Err(PlanError::StartInCollision);
         }
-        if self.penalty[goal_index] == FORBIDDEN {
+        if !self.costs.passable(goal_padded) {
             return Err(PlanError::GoalInCollision);
         }
-        if self.components[start_index] != self.components[goal_index] {
+        if self.components[start_padded] != self.components[goal_padded] {
             return Err(PlanError::Unreachable);
         }
-        let (cells, cost, expansions) = self.search(start_index, goal_index)?;
-
+        let query = Query {
+            start: start_padded,
+            goal: goal_padded,
+            resolution_m: self.grid.resolution_m(),
+            corner_cutting: self.config.allow_corner_cutting,
+            budget: self.config.max_expansions.unwrap_or(u64::MAX),
+        };
+        // Jump point search is exact only for uniform costs without corner cutting.
+        let found = if self.config.obstacle_penalty || self.config.allow_corner_cutting {
+            search::astar(&self.costs, &mut self.scratch, &query)?
+        } else {
+            search::jps(&self.costs, &mut self.scratch, &query)?
+        };
+        let cells: Vec<Cell> = found
+            .cells
+            .iter()
+            .map(|&i| self.grid.cell_at_index(self.costs.unpad(i)))
+            .collect();
         let resolution_m = self.grid.resolution_m();
         let grid_length_m = cells
             .windows(2)
             .map(|w| {
-                let (a, b) = (self.grid.cell_at_index(w[0]), self.grid.cell_at_index(w[1]));
-                if a.x != b.x && a.y != b.y {
+                if w[0].x != w[1].x && w[0].y != w[1].y {
                     std::f64::consts::SQRT_2 * resolution_m
                 } else {
                     resolution_m
@@ -240,7 +252,7 @@ impl Planner {
             waypoints.extend(
                 cells[1..cells.len() - 1]
                     .iter()
-                    .map(|&i| self.grid.cell_center(self.grid.cell_at_index(i))),
+                    .map(|&c| self.grid.cell_center(c)),
             );
         }
         waypoints.push(goal);
@@ -250,121 +262,9 @@ impl Planner {
         Ok(Path {
             waypoints,
             grid_length_m,
-            cost,
-            expansions,
+            cost: found.cost,
+            expansions: found.expansions,
         })
-    }
-
-    /// The A* search proper: cell indices from start to goal, the cost, and the expansions.
-    fn search(&mut self, start: usize, goal: usize) -> Result<(Vec<usize>, f64, u64), PlanError> {
-        let width = self.grid.width();
-        let height = self.grid.height() as i64;
-        let resolution_m = self.grid.resolution_m();
-        let goal_cell = self.grid.cell_at_index(goal);
-        let heuristic = |index: usize| {
-            let (x, y) = ((index % width) as i64, (index / width) as i64);
-            let (dx, dy) = ((x - goal_cell.x).abs() as f64, (y - goal_cell.y).abs() as f64);
-            resolution_m * (dx.max(dy) + (std::f64::consts::SQRT_2 - 1.0) * dx.min(dy))
-        };
-        let corner_cutting = self.config.allow_corner_cutting;
-        let budget = self.config.max_expansions.unwrap_or(u64::MAX);
-        let penalty = &self.penalty;
-        let search = &mut self.search;
-        search.begin();
-        search.relax(start, 0.0, u32::MAX);
-        search.heap.push(Open {
-            f: heuristic(start),
-            g: 0.0,
-            index: start as u32,
-        });
-        let mut expansions = 0;
-        while let Some(Open { g, index, .. }) = search.heap.pop() {
-            let index = index as usize;
-            if g > search.g(index) {
-                continue;
-            }
-            if index == goal {
-                return Ok((search.trace(goal), g, expansions));
-            }
-            if expansions >= budget {
-                return Err(PlanError::BudgetExhausted { expansions });
-            }
-            expansions += 1;
-            let (x, y) = ((index % width) as i64, (index / width) as i64);
-            let passable = |nx: i64, ny: i64| {
-                nx >= 0
-                    && ny >= 0
-                    && nx < width as i64
-                    && ny < height
-                    && penalty[ny as usize * width + nx as usize] != FORBIDDEN
-            };
-            for (dx, dy, step) in NEIGHBOURS_8 {
-                let (nx, ny) = (x + dx, y + dy);
-                if !passable(nx, ny) {
-                    continue;
-                }
-                if dx != 0 && dy != 0 && !corner_cutting && !(passable(x + dx, y) && passable(x, y + dy))
-                {
-                    continue;
-                }
-                let n = ny as usize * width + nx as usize;
-                let candidate = g + step * resolution_m + f64::from(penalty[n]);
-                if candidate < search.g(n) {
-                    search.relax(n, candidate, index as u32);
-                    search.heap.push(Open {
-                        f: candidate + heuristic(n),
-                        g: candidate,
-                        index: n as u32,
-                    });
-                }
-            }
-        }
-        // The components said the goal is reachable, so this is only reached if they lied.
-        Err(PlanError::Unreachable)
-    }
-
-    /// Labels the connected components of the traversable cells under the planner's moves.
-    fn label_components(&self) -> Vec<u32> {
-        let (width, height) = (self.grid.width(), self.grid.height() as i64);
-        let passable = |x: i64, y: i64| {
-            x >= 0
-                && y >= 0
-                && x < width as i64
-                && y < height
-                && self.penalty[y as usize * width + x as usize] != FORBIDDEN
-        };
-        // Without corner cutting a diagonal step needs both orthogonal cells, so 4-connectivity
-        // gives the same components.
-        let moves: &[(i64, i64, f64)] = if self.config.allow_corner_cutting {
-            &NEIGHBOURS_8
-        } else {
-            &NEIGHBOURS_8[..4]
-        };
-        let mut labels = vec![NO_COMPONENT; self.penalty.len()];
-        let mut next_label = NO_COMPONENT;
-        let mut stack = Vec::new();
-        for seed in 0..labels.len() {
-            if labels[seed] != NO_COMPONENT || self.penalty[seed] == FORBIDDEN {
-                continue;
-            }
-            next_label += 1;
-            labels[seed] = next_label;
-            stack.push(seed);
-            while let Some(i) = stack.pop() {
-                let (x, y) = ((i % width) as i64, (i / width) as i64);
-                for &(dx, dy, _) in moves {
-                    let (nx, ny) = (x + dx, y + dy);
-                    if passable(nx, ny) {
-                        let n = ny as usize * width + nx as usize;
-                        if labels[n] == NO_COMPONENT {
-                            labels[n] = next_label;
-                            stack.push(n);
-                        }
-                    }
-                }
-            }
-        }
-        labels
     }
 
     /// Greedy string pulling: from each kept waypoint, go straight to the farthest later one
@@ -374,13 +274,11 @@ impl Planner {
         let mut anchor = 0;
         let mut candidate = 1;
         while candidate < waypoints.len() - 1 {
-            if self.segment_is_clear(waypoints[anchor], waypoints[candidate + 1]) {
-                candidate += 1;
-            } else {
+            if !self.segment_is_clear(waypoints[anchor], waypoints[candidate + 1]) {
                 kept.push(waypoints[candidate]);
                 anchor = candidate;
-                candidate += 1;
             }
+            candidate += 1;
         }
         kept.push(waypoints[waypoints.len() - 1]);
         kept
@@ -405,8 +303,42 @@ impl Planner {
     }
 }
 
+/// Labels the connected components of the passable cells under the planner's moves.
+fn label_components(costs: &CostGrid, corner_cutting: bool) -> Vec<u32> {
+    // Without corner cutting a diagonal step needs both orthogonal cells, so 4-connectivity
+    // gives the same components.
+    let offsets = costs.neighbour_offsets();
+    let moves = if corner_cutting {
+        &offsets[..]
+    } else {
+        &offsets[..4]
+    };
+    let mut labels = vec![NO_COMPONENT; costs.len()];
+    let mut next_label = NO_COMPONENT;
+    let mut stack = Vec::new();
+    for seed in 0..labels.len() {
+        if labels[seed] != NO_COMPONENT || !costs.passable(seed) {
+            continue;
+        }
+        next_label += 1;
+        labels[seed] = next_label;
+        stack.push(seed);
+        while let Some(i) = stack.pop() {
+            for &(_, _, offset) in moves {
+                let n = i.wrapping_add_signed(offset);
+                if labels[n] == NO_COMPONENT && costs.passable(n) {
+                    labels[n] = next_label;
+                    stack.push(n);
+                }
+            }
+        }
+    }
+    labels
+}
+
 fn cell_penalty(config: &PlannerConfig, log_odds: i8, distance_m: f64) -> f32 {
-    if distance_m <= config.robot_radius_m || (!config.allow_unknown && log_odds == LOG_ODDS_UNKNOWN)
+    if distance_m <= config.robot_radius_m
+        || (!config.allow_unknown && log_odds == LOG_ODDS_UNKNOWN)
     {
         FORBIDDEN
     } else if config.obstacle_penalty && distance_m < config.max_penalty_distance_m {
@@ -416,85 +348,331 @@ fn cell_penalty(config: &PlannerConfig, log_odds: i8, distance_m: f64) -> f32 {
     }
 }
 
-/// Per-search arrays, reused across queries: a generation stamp says which entries are current,
-/// so nothing is cleared between queries.
-#[derive(Debug, Clone)]
-struct SearchScratch {
-    g: Vec<f64>,
-    parent: Vec<u32>,
-    stamp: Vec<u32>,
-    generation: u32,
-    heap: BinaryHeap<Open>,
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planning::course_suite::min_clearance_m;
+    use rand::rngs::StdRng;
+    use rand::{Rng, SeedableRng};
 
-impl SearchScratch {
-    fn new(cells: usize) -> Self {
-        Self {
-            g: vec![f64::INFINITY; cells],
-            parent: vec![u32::MAX; cells],
-            stamp: vec![0; cells],
-            generation: 0,
-            heap: BinaryHeap::new(),
+    /// A grid drawn as text, top row highest y: `#` occupied, `.` free, `?` unknown.
+    fn draw(rows: &[&str], resolution_m: f64) -> OccupancyGrid {
+        let height = rows.len();
+        let width = rows[0].len();
+        let mut cells = Vec::with_capacity(width * height);
+        for row in rows.iter().rev() {
+            cells.extend(row.bytes().map(|c| match c {
+                b'#' => 100,
+                b'?' => 0,
+                _ => -100,
+            }));
+        }
+        OccupancyGrid::from_cells(width, height, resolution_m, Point2::default(), cells)
+            .expect("valid drawing")
+    }
+
+    fn point_config() -> PlannerConfig {
+        PlannerConfig {
+            robot_radius_m: 0.0,
+            min_clearance_m: 0.0,
+            obstacle_penalty: false,
+            ..PlannerConfig::default()
         }
     }
 
-    fn begin(&mut self) {
-        self.heap.clear();
-        self.generation = self.generation.wrapping_add(1);
-        if self.generation == 0 {
-            self.stamp.fill(0);
-            self.generation = 1;
+    fn at(x: f64, y: f64) -> Point2 {
+        Point2::new(x, y)
+    }
+
+    #[test]
+    fn path_goes_around_a_lethal_block() {
+        let grid = draw(
+            &[
+                "..........",
+                "..........",
+                "....##....",
+                "....##....",
+                "....##....",
+                "..........",
+            ],
+            1.0,
+        );
+        let mut planner = Planner::new(&grid, point_config()).expect("config");
+        let path = planner.plan(at(1.5, 2.5), at(8.5, 2.5)).expect("path");
+        for p in &path.waypoints {
+            assert!(!crate::grid::is_occupied(
+                grid.get(grid.cell_of(*p)).expect("inside")
+            ));
+        }
+        assert_eq!(path.waypoints[0], at(1.5, 2.5));
+        assert_eq!(*path.waypoints.last().expect("goal"), at(8.5, 2.5));
+        // Around the block: two rows up (or down) diagonally, three cells straight, two back.
+        assert!((path.grid_length_m - (3.0 + 4.0 * std::f64::consts::SQRT_2)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn each_failure_has_its_reason() {
+        let grid = draw(&["....#....", "....#....", "....#...."], 1.0);
+        let mut planner = Planner::new(&grid, point_config()).expect("config");
+        assert_eq!(
+            planner.plan(at(-0.1, 1.0), at(1.0, 1.0)),
+            Err(PlanError::StartOutsideMap)
+        );
+        assert_eq!(
+            planner.plan(at(1.0, 1.0), at(9.0, 1.0)),
+            Err(PlanError::GoalOutsideMap)
+        );
+        assert_eq!(
+            planner.plan(at(f64::NAN, 1.0), at(1.0, 1.0)),
+            Err(PlanError::StartOutsideMap)
+        );
+        assert_eq!(
+            planner.plan(at(1.0, 1.0), at(1.0, f64::INFINITY)),
+            Err(PlanError::GoalOutsideMap)
+        );
+        assert_eq!(
+            planner.plan(at(4.5, 1.0), at(1.0, 1.0)),
+            Err(PlanError::StartInCollision)
+        );
+        assert_eq!(
+            planner.plan(at(1.0, 1.0), at(4.5, 1.0)),
+            Err(PlanError::GoalInCollision)
+        );
+        assert_eq!(
+            planner.plan(at(1.0, 1.0), at(7.0, 1.0)),
+            Err(PlanError::Unreachable)
+        );
+        assert_eq!(PlanError::Unreachable.code(), "unreachable");
+    }
+
+    #[test]
+    fn robot_radius_closes_a_gap_narrower_than_the_robot() {
+        // A wall at x = 10 with a one-cell gap at y = 5 (0.1 m cells).
+        let mut rows = vec!["..........#.........."; 11];
+        rows[5] = "....................."; // the gap row, counted from the top
+        let grid = draw(&rows, 0.1);
+        let start = at(0.25, 0.55);
+        let goal = at(1.85, 0.55);
+        let mut point = Planner::new(&grid, point_config()).expect("config");
+        assert!(point.plan(start, goal).is_ok());
+        let mut robot = Planner::new(
+            &grid,
+            PlannerConfig {
+                robot_radius_m: 0.1,
+                min_clearance_m: 0.1,
+                ..point_config()
+            },
+        )
+        .expect("config");
+        assert_eq!(robot.plan(start, goal), Err(PlanError::Unreachable));
+    }
+
+    #[test]
+    fn unknown_cells_are_traversable_unless_forbidden() {
+        let grid = draw(&["...???...", "...???...", "...???..."], 1.0);
+        let (start, goal) = (at(0.5, 1.5), at(8.5, 1.5));
+        let mut open = Planner::new(&grid, point_config()).expect("config");
+        assert!(open.plan(start, goal).is_ok());
+        let mut closed = Planner::new(
+            &grid,
+            PlannerConfig {
+                allow_unknown: false,
+                ..point_config()
+            },
+        )
+        .expect("config");
+        assert_eq!(closed.plan(start, goal), Err(PlanError::Unreachable));
+        assert_eq!(
+            closed.plan(start, at(4.5, 1.5)),
+            Err(PlanError::GoalInCollision)
+        );
+    }
+
+    #[test]
+    fn corner_cutting_switch_decides_diagonal_squeezes() {
+        let grid = draw(&["#.", ".#"], 1.0);
+        let (start, goal) = (at(0.5, 0.5), at(1.5, 1.5));
+        let mut cutting = Planner::new(&grid, point_config()).expect("config");
+        assert_eq!(
+            cutting.plan(start, goal).expect("diagonal").waypoints.len(),
+            2
+        );
+        let mut strict = Planner::new(
+            &grid,
+            PlannerConfig {
+                allow_corner_cutting: false,
+                ..point_config()
+            },
+        )
+        .expect("config");
+        assert_eq!(strict.plan(start, goal), Err(PlanError::Unreachable));
+    }
+
+    #[test]
+    fn obstacle_penalty_pulls_the_path_away_from_walls() {
+        let rows = ["####################"; 1]
+            .into_iter()
+            .chain(["#..................#"; 9])
+            .chain(["####################"; 1])
+            .collect::<Vec<_>>();
+        let grid = draw(&rows, 0.1);
+        let (start, goal) = (at(0.25, 0.25), at(1.75, 0.25));
+        let config = PlannerConfig {
+            robot_radius_m: 0.1,
+            min_clearance_m: 0.105,
+            max_penalty_distance_m: 1.0,
+            ..PlannerConfig::default()
+        };
+        let mut plain = Planner::new(
+            &grid,
+            PlannerConfig {
+                obstacle_penalty: false,
+                ..config.clone()
+            },
+        )
+        .expect("config");
+        let mut penalised = Planner::new(&grid, config).expect("config");
+        let middle_clearance = |path: &Path| {
+            let middle = path.waypoints[path.waypoints.len() / 2];
+            min_clearance_m(&grid, &[middle, middle], 1.0)
+        };
+        let near = plain.plan(start, goal).expect("plain");
+        let far = penalised.plan(start, goal).expect("penalised");
+        assert!(far.grid_length_m > near.grid_length_m);
+        assert!(
+            middle_clearance(&near) < 0.25,
+            "{}",
+            middle_clearance(&near)
+        );
+        assert!(middle_clearance(&far) > 0.45, "{}", middle_clearance(&far));
+    }
+
+    #[test]
+    fn budget_stops_the_search_with_a_reason() {
+        let grid = draw(&[".........."; 10], 1.0);
+        let mut planner = Planner::new(
+            &grid,
+            PlannerConfig {
+                max_expansions: Some(3),
+                obstacle_penalty: true,
+                ..point_config()
+            },
+        )
+        .expect("config");
+        assert_eq!(
+            planner.plan(at(0.5, 0.5), at(9.5, 9.5)),
+            Err(PlanError::BudgetExhausted { expansions: 3 })
+        );
+    }
+
+    #[test]
+    fn bad_config_is_rejected() {
+        for config in [
+            PlannerConfig {
+                robot_radius_m: -0.1,
+                ..PlannerConfig::default()
+            },
+            PlannerConfig {
+                min_clearance_m: 0.05,
+                ..PlannerConfig::default()
+            },
+            PlannerConfig {
+                max_penalty_distance_m: f64::NAN,
+                ..PlannerConfig::default()
+            },
+        ] {
+            assert!(Planner::new(&draw(&["."], 1.0), config).is_err());
         }
     }
 
-    fn g(&self, index: usize) -> f64 {
-        if self.stamp[index] == self.generation {
-            self.g[index]
-        } else {
-            f64::INFINITY
+    #[test]
+    fn simplified_paths_are_shorter_and_keep_clearance() {
+        let mut rng = StdRng::seed_from_u64(5);
+        let mut planned = 0;
+        for _ in 0..20 {
+            let (w, h) = (60, 60);
+            let mut cells = vec![-100i8; w * h];
+            for _ in 0..12 {
+                let (x, y) = (rng.random_range(0..w - 8), rng.random_range(0..h - 8));
+                for dy in 0..rng.random_range(1..8) {
+                    for dx in 0..rng.random_range(1..8) {
+                        cells[(y + dy) * w + x + dx] = 100;
+                    }
+                }
+            }
+            let grid =
+                OccupancyGrid::from_cells(w, h, 0.05, Point2::default(), cells).expect("grid");
+            let config = PlannerConfig {
+                simplify_path: true,
+                ..PlannerConfig::default()
+            };
+            let mut simple = Planner::new(&grid, config).expect("config");
+            let mut dense = Planner::new(&grid, PlannerConfig::default()).expect("config");
+            let (a, b) = (at(0.26, 0.27), at(2.73, 2.71));
+            let (Ok(s), Ok(d)) = (simple.plan(a, b), dense.plan(a, b)) else {
+                continue;
+            };
+            planned += 1;
+            assert!(
+                s.waypoints.len() * 4 < d.waypoints.len(),
+                "{} vs {}",
+                s.waypoints.len(),
+                d.waypoints.len()
+            );
+            assert_eq!((s.waypoints[0], s.waypoints.last()), (a, Some(&b)));
+            for segment in s.waypoints.windows(2) {
+                assert!(min_clearance_m(&grid, segment, 1.0) > 0.1);
+            }
         }
+        assert!(planned >= 10, "only {planned} of 20 random maps had a path");
     }
 
-    fn relax(&mut self, index: usize, g: f64, parent: u32) {
-        self.stamp[index] = self.generation;
-        self.g[index] = g;
-        self.parent[index] = parent;
-    }
-
-    fn trace(&self, goal: usize) -> Vec<usize> {
-        let mut cells = vec![goal];
-        let mut at = goal;
-        while self.parent[at] != u32::MAX {
-            at = self.parent[at] as usize;
-            cells.push(at);
+    #[test]
+    fn jump_point_search_matches_astar_on_random_grids() {
+        let mut rng = StdRng::seed_from_u64(17);
+        for _ in 0..40 {
+            let (w, h) = (rng.random_range(2..50), rng.random_range(2..50));
+            let density = rng.random_range(0.0..0.4);
+            let cells = (0..w * h)
+                .map(|_| if rng.random_bool(density) { 100 } else { -100 })
+                .collect();
+            let grid =
+                OccupancyGrid::from_cells(w, h, 1.0, Point2::default(), cells).expect("grid");
+            let strict = PlannerConfig {
+                allow_corner_cutting: false,
+                ..point_config()
+            };
+            let mut jps = Planner::new(&grid, strict.clone()).expect("config");
+            // A zero-width penalty band keeps costs uniform but selects the A* kernel.
+            let mut astar = Planner::new(
+                &grid,
+                PlannerConfig {
+                    obstacle_penalty: true,
+                    max_penalty_distance_m: 0.5,
+                    ..strict
+                },
+            )
+            .expect("config");
+            for _ in 0..20 {
+                let a = at(
+                    rng.random_range(0.0..w as f64),
+                    rng.random_range(0.0..h as f64),
+                );
+                let b = at(
+                    rng.random_range(0.0..w as f64),
+                    rng.random_range(0.0..h as f64),
+                );
+                match (jps.plan(a, b), astar.plan(a, b)) {
+                    (Ok(j), Ok(x)) => {
+                        assert!((j.grid_length_m - x.grid_length_m).abs() < 1e-9);
+                        let inner = &j.waypoints[1..j.waypoints.len() - 1];
+                        for pair in inner.windows(2) {
+                            assert!(pair[0].distance_to(pair[1]) < 1.5, "JPS path must be dense");
+                        }
+                    }
+                    (j, x) => assert_eq!(j.err(), x.err()),
+                }
+            }
         }
-        cells.reverse();
-        cells
-    }
-}
-
-/// An open-list entry: lowest f first, and among equal f the deepest (highest g), which keeps
-/// A* from fanning out over plateaus of equal cost.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Open {
-    f: f64,
-    g: f64,
-    index: u32,
-}
-
-impl Eq for Open {}
-
-impl Ord for Open {
-    fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .f
-            .total_cmp(&self.f)
-            .then_with(|| self.g.total_cmp(&other.g))
-    }
-}
-
-impl PartialOrd for Open {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
     }
 }

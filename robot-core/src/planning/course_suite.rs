@@ -102,7 +102,10 @@ impl Verdict {
 /// Judges a path (empty when the planner returned none) as the course's `astar_test` does.
 pub fn judge(grid: &OccupancyGrid, goal: Point2, path: &[Point2], robot_radius_m: f64) -> Verdict {
     let found = path.len() > 1 && path.last().map(|&p| grid.cell_of(p)) == Some(grid.cell_of(goal));
-    let valid = path.len() > 1 && path.iter().all(|&p| is_safe_cell(grid, grid.cell_of(p), robot_radius_m));
+    let valid = path.len() > 1
+        && path
+            .iter()
+            .all(|&p| is_safe_cell(grid, grid.cell_of(p), robot_radius_m));
     Verdict { found, valid }
 }
 
@@ -201,7 +204,10 @@ mod tests {
         let far = [Point2::new(0.1, 0.1), Point2::new(0.9, 0.1)];
         assert_eq!(
             judge(&grid, goal, &far, 0.1),
-            Verdict { found: true, valid: true }
+            Verdict {
+                found: true,
+                valid: true
+            }
         );
         // (0.625, 0.525) is cell (12, 10): two cells from the obstacle, within 0.1 m.
         let near = [Point2::new(0.1, 0.1), Point2::new(0.625, 0.525), goal];

@@ -136,7 +136,7 @@ impl ObstacleDistanceGrid {
 }
 
 /// The 8 neighbours with their step lengths in cells.
-pub(crate) const NEIGHBOURS_8: [(i64, i64, f64); 8] = [
+const NEIGHBOURS_8: [(i64, i64, f64); 8] = [
     (1, 0, 1.0),
     (-1, 0, 1.0),
     (0, 1, 1.0),
@@ -318,7 +318,10 @@ mod tests {
             assert!(b + 1e-12 >= *e && *b <= e * bound, "{b} vs {e}");
             strictly_longer += usize::from(*b > e + 1e-9);
         }
-        assert!(strictly_longer > 0, "the two transforms must differ somewhere");
+        assert!(
+            strictly_longer > 0,
+            "the two transforms must differ somewhere"
+        );
     }
 
     #[test]

@@ -5,6 +5,7 @@ pub mod astar;
 pub mod course_suite;
 pub mod distance;
 pub mod movingai;
+mod search;
 
 pub use astar::{Path, PlanError, Planner, PlannerConfig, PlannerConfigError};
 pub use distance::{DistanceTransform, ObstacleDistanceGrid};

@@ -26,7 +26,9 @@ fn err(line: usize, message: impl Into<String>) -> MovingAiParseError {
 pub fn parse_map(text: &str) -> Result<OccupancyGrid, MovingAiParseError> {
     let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end()));
     let mut header = |key: &str| -> Result<usize, MovingAiParseError> {
-        let (line, text) = lines.next().ok_or(err(1, format!("missing `{key}` line")))?;
+        let (line, text) = lines
+            .next()
+            .ok_or(err(1, format!("missing `{key}` line")))?;
         let value = text
             .strip_prefix(key)
             .ok_or_else(|| err(line, format!("expected `{key}`")))?
@@ -49,7 +51,10 @@ pub fn parse_map(text: &str) -> Result<OccupancyGrid, MovingAiParseError> {
             .next()
             .ok_or_else(|| err(row + 5, format!("file ends after {row} of {height} rows")))?;
         if text.len() != width {
-            return Err(err(line, format!("row has {} cells, expected {width}", text.len())));
+            return Err(err(
+                line,
+                format!("row has {} cells, expected {width}", text.len()),
+            ));
         }
         for (x, c) in text.bytes().enumerate() {
             let value = if matches!(c, b'.' | b'G' | b'S') {

@@ -34,10 +34,13 @@ struct Report {
 
 /// The `NAME.map` / `NAME_poses.txt` pairs of a suite directory, sorted by name.
 pub fn suite_grids(dir: &Path) -> Result<Vec<(String, PathBuf, PathBuf)>> {
-    let entries = std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?;
+    let entries =
+        std::fs::read_dir(dir).with_context(|| format!("cannot read {}", dir.display()))?;
     let mut grids = Vec::new();
     for entry in entries {
-        let path = entry.with_context(|| format!("cannot read {}", dir.display()))?.path();
+        let path = entry
+            .with_context(|| format!("cannot read {}", dir.display()))?
+            .path();
         let Some(name) = path
             .file_name()
             .and_then(|n| n.to_str())
@@ -62,8 +65,8 @@ pub fn suite_grids(dir: &Path) -> Result<Vec<(String, PathBuf, PathBuf)>> {
 pub fn run_grid(name: &str, map: &Path, poses: &Path, repeats: u32) -> Result<GridReport> {
     let grid = read_map(map)?;
     let text = read_text(poses)?;
-    let cases =
-        course_suite::parse_poses(&text).with_context(|| format!("{}: invalid poses", poses.display()))?;
+    let cases = course_suite::parse_poses(&text)
+        .with_context(|| format!("{}: invalid poses", poses.display()))?;
     let mut planner = Planner::new(&grid, PlannerConfig::default())?;
     let (mut success_us, mut fail_us) = (Vec::new(), Vec::new());
     let mut passed = 0;
@@ -121,7 +124,11 @@ fn print_table(grids: &[GridReport], repeats: u32) {
     println!("A* suite, {repeats} run(s) per case, times in µs");
     println!(
         "{:<8} {:>6}  {:<44}  {:<44}  {:>9}",
-        "grid", "passed", "successful: n min mean median max std", "failed: n min mean median max std", "clear m"
+        "grid",
+        "passed",
+        "successful: n min mean median max std",
+        "failed: n min mean median max std",
+        "clear m"
     );
     let cell = |s: &Option<Summary>| match s {
         Some(s) => format!(
@@ -138,7 +145,8 @@ fn print_table(grids: &[GridReport], repeats: u32) {
             g.cases,
             cell(&g.success_us),
             cell(&g.fail_us),
-            g.min_clearance_m.map_or("-".to_owned(), |c| format!("{c:.4}"))
+            g.min_clearance_m
+                .map_or("-".to_owned(), |c| format!("{c:.4}"))
         );
     }
 }

@@ -1,0 +1,494 @@
+//! The search kernels behind [`super::Planner`]: A* on a radix heap, and jump point search
+//! (Harabor & Grastien's no-corner-cutting rules) for the uniform-cost case.
+
+use super::PlanError;
+use std::f64::consts::SQRT_2;
+
+/// The penalty of a cell the robot may not enter.
+pub(super) const FORBIDDEN: f32 = f32::INFINITY;
+
+/// Per-cell entry penalties on a grid padded with one forbidden cell all round, so that
+/// neighbour lookups need no bounds checks. Indices here are padded indices.
+#[derive(Debug, Clone)]
+pub(super) struct CostGrid {
+    width: usize,
+    stride: usize,
+    penalty: Vec<f32>,
+}
+
+impl CostGrid {
+    /// A grid from the row-major penalties of a `width`-column grid.
+    pub fn new(width: usize, height: usize, penalties: impl Iterator<Item = f32>) -> Self {
+        let stride = width + 2;
+        let mut penalty = vec![FORBIDDEN; stride * (height + 2)];
+        for (i, p) in penalties.enumerate() {
+            penalty[(i / width + 1) * stride + i % width + 1] = p;
+        }
+        Self {
+            width,
+            stride,
+            penalty,
+        }
+    }
+
+    /// The padded index of an unpadded one.
+    pub fn pad(&self, index: usize) -> usize {
+        (index / self.width + 1) * self.stride + index % self.width + 1
+    }
+
+    /// The unpadded index of a padded one inside the grid.
+    pub fn unpad(&self, padded: usize) -> usize {
+        let (x, y) = self.xy(padded);
+        y as usize * self.width + x as usize
+    }
+
+    /// The padded array's length.
+    pub fn len(&self) -> usize {
+        self.penalty.len()
+    }
+
+    fn xy(&self, padded: usize) -> (i64, i64) {
+        (
+            (padded % self.stride) as i64 - 1,
+            (padded / self.stride) as i64 - 1,
+        )
+    }
+
+    /// Whether the robot may enter the cell.
+    pub fn passable(&self, padded: usize) -> bool {
+        self.penalty[padded] != FORBIDDEN
+    }
+
+    fn offset(&self, dx: i64, dy: i64) -> isize {
+        dy as isize * self.stride as isize + dx as isize
+    }
+
+    /// The padded indices of the 8 neighbours, with dx, dy.
+    pub fn neighbour_offsets(&self) -> [(i64, i64, isize); 8] {
+        DIRECTIONS.map(|(dx, dy)| (dx, dy, self.offset(dx, dy)))
+    }
+}
+
+/// Straight moves first: component labelling uses the first four alone.
+pub(super) const DIRECTIONS: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (-1, 1),
+    (1, -1),
+    (-1, -1),
+];
+
+fn step(i: usize, offset: isize) -> usize {
+    i.wrapping_add_signed(offset)
+}
+
+/// A path found by a kernel: padded cell indices, each an 8-neighbour of the next.
+pub(super) struct Found {
+    pub cells: Vec<usize>,
+    pub cost: f64,
+    pub expansions: u64,
+}
+
+/// What a search needs besides the grid.
+pub(super) struct Query {
+    pub start: usize,
+    pub goal: usize,
+    pub resolution_m: f64,
+    pub corner_cutting: bool,
+    pub budget: u64,
+}
+
+/// Node records and the open list, reused across queries: a stamp says whether a record is of
+/// the current query (even: seen, odd: closed), so nothing is cleared between queries.
+#[derive(Debug, Clone)]
+pub(super) struct Scratch {
+    nodes: Vec<Node>,
+    generation: u32,
+    open: RadixHeap,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    g: f64,
+    parent: u32,
+    stamp: u32,
+}
+
+const NO_PARENT: u32 = u32::MAX;
+
+impl Scratch {
+    pub fn new(cells: usize) -> Self {
+        Self {
+            nodes: vec![
+                Node {
+                    g: f64::INFINITY,
+                    parent: NO_PARENT,
+                    stamp: 0,
+                };
+                cells
+            ],
+            generation: 0,
+            open: RadixHeap::default(),
+        }
+    }
+
+    fn begin(&mut self) {
+        self.open.clear();
+        if self.generation >= u32::MAX - 2 {
+            self.nodes.iter_mut().for_each(|n| n.stamp = 0);
+            self.generation = 0;
+        }
+        self.generation += 2;
+    }
+
+    fn g(&self, i: usize) -> f64 {
+        let n = &self.nodes[i];
+        if n.stamp & !1 == self.generation {
+            n.g
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    fn is_closed(&self, i: usize) -> bool {
+        self.nodes[i].stamp == self.generation + 1
+    }
+
+    fn close(&mut self, i: usize) {
+        self.nodes[i].stamp = self.generation + 1;
+    }
+
+    /// Records a better g for `i` and queues it with priority `f`.
+    fn relax(&mut self, i: usize, g: f64, parent: usize, f: f64) {
+        self.nodes[i] = Node {
+            g,
+            parent: parent as u32,
+            stamp: self.generation,
+        };
+        self.open.push(f, i as u32);
+    }
+
+    /// The chain of parents from the start to `goal`.
+    fn trace(&self, goal: usize) -> Vec<usize> {
+        let mut cells = vec![goal];
+        let mut at = goal;
+        while self.nodes[at].parent != NO_PARENT {
+            at = self.nodes[at].parent as usize;
+            cells.push(at);
+        }
+        cells.reverse();
+        cells
+    }
+}
+
+/// Octile distance in cells between padded indices.
+fn octile(grid: &CostGrid, a: usize, b: usize) -> f64 {
+    let ((ax, ay), (bx, by)) = (grid.xy(a), grid.xy(b));
+    octile_dxdy((ax - bx).abs(), (ay - by).abs())
+}
+
+fn octile_dxdy(dx: i64, dy: i64) -> f64 {
+    let (dx, dy) = (dx as f64, dy as f64);
+    dx.max(dy) + (SQRT_2 - 1.0) * dx.min(dy)
+}
+
+/// A* with the octile heuristic: each step costs its length plus the entered cell's penalty.
+pub(super) fn astar(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<Found, PlanError> {
+    let neighbours = grid.neighbour_offsets();
+    let (gx, gy) = grid.xy(q.goal);
+    let res = q.resolution_m;
+    scratch.begin();
+    scratch.nodes[q.start] = Node {
+        g: 0.0,
+        parent: NO_PARENT,
+        stamp: scratch.generation,
+    };
+    scratch.open.push(0.0, q.start as u32);
+    let mut expansions = 0;
+    while let Some(i) = scratch.open.pop() {
+        let i = i as usize;
+        if scratch.is_closed(i) {
+            continue;
+        }
+        let g = scratch.nodes[i].g;
+        if i == q.goal {
+            return Ok(Found {
+                cells: scratch.trace(i),
+                cost: g,
+                expansions,
+            });
+        }
+        if expansions >= q.budget {
+            return Err(PlanError::BudgetExhausted { expansions });
+        }
+        expansions += 1;
+        scratch.close(i);
+        let (x, y) = grid.xy(i);
+        for &(dx, dy, offset) in &neighbours {
+            let n = step(i, offset);
+            if !grid.passable(n) || scratch.is_closed(n) {
+                continue;
+            }
+            let diagonal = dx != 0 && dy != 0;
+            if diagonal
+                && !q.corner_cutting
+                && !(grid.passable(step(i, dx as isize)) && grid.passable(step(n, -dx as isize)))
+            {
+                continue;
+            }
+            let length = if diagonal { SQRT_2 } else { 1.0 };
+            let candidate = g + length * res + f64::from(grid.penalty[n]);
+            if candidate < scratch.g(n) {
+                let h = octile_dxdy((x + dx - gx).abs(), (y + dy - gy).abs()) * res;
+                scratch.relax(n, candidate, i, candidate + h);
+            }
+        }
+    }
+    Err(PlanError::Unreachable)
+}
+
+/// Jump point search over uniform costs, diagonal moves only past two free orthogonal
+/// cells. Expands only jump points, so far fewer nodes go through the open list than in A*.
+pub(super) fn jps(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<Found, PlanError> {
+    let res = q.resolution_m;
+    scratch.begin();
+    scratch.nodes[q.start] = Node {
+        g: 0.0,
+        parent: NO_PARENT,
+        stamp: scratch.generation,
+    };
+    scratch.open.push(0.0, q.start as u32);
+    let mut expansions = 0;
+    let mut directions = Vec::with_capacity(8);
+    while let Some(i) = scratch.open.pop() {
+        let i = i as usize;
+        if scratch.is_closed(i) {
+            continue;
+        }
+        let node = scratch.nodes[i];
+        if i == q.goal {
+            return Ok(Found {
+                cells: fill_lines(grid, &scratch.trace(i)),
+                cost: node.g,
+                expansions,
+            });
+        }
+        if expansions >= q.budget {
+            return Err(PlanError::BudgetExhausted { expansions });
+        }
+        expansions += 1;
+        scratch.close(i);
+        successor_directions(grid, i, node.parent, &mut directions);
+        for &(dx, dy) in &directions {
+            let jumped = if dx != 0 && dy != 0 {
+                jump_diagonal(grid, i, dx, dy, q.goal)
+            } else {
+                jump_straight(grid, i, dx, dy, q.goal)
+            };
+            let Some((j, steps)) = jumped else { continue };
+            if scratch.is_closed(j) {
+                continue;
+            }
+            let length = if dx != 0 && dy != 0 { SQRT_2 } else { 1.0 };
+            let candidate = node.g + steps as f64 * length * res;
+            if candidate < scratch.g(j) {
+                let f = candidate + octile(grid, j, q.goal) * res;
+                scratch.relax(j, candidate, i, f);
+            }
+        }
+    }
+    Err(PlanError::Unreachable)
+}
+
+/// The directions worth searching from `i` given where it was reached from.
+fn successor_directions(grid: &CostGrid, i: usize, parent: u32, out: &mut Vec<(i64, i64)>) {
+    out.clear();
+    if parent == NO_PARENT {
+        out.extend_from_slice(&DIRECTIONS);
+        return;
+    }
+    let ((x, y), (px, py)) = (grid.xy(i), grid.xy(parent as usize));
+    let (dx, dy) = ((x - px).signum(), (y - py).signum());
+    if dx != 0 && dy != 0 {
+        out.extend_from_slice(&[(dx, 0), (0, dy), (dx, dy)]);
+        return;
+    }
+    out.push((dx, dy));
+    // A side cell is forced when the cell behind it is blocked: the parent could not have
+    // stepped there diagonally.
+    let back = grid.offset(-dx, -dy);
+    for (sx, sy) in [(dy, dx), (-dy, -dx)] {
+        let side = grid.offset(sx, sy);
+        if !grid.passable(step(step(i, back), side)) && grid.passable(step(i, side)) {
+            out.push((sx, sy));
+            out.push((dx + sx, dy + sy));
+        }
+    }
+}
+
+/// Steps from `i` along a straight direction until a jump point, the goal, or a wall.
+fn jump_straight(
+    grid: &CostGrid,
+    mut i: usize,
+    dx: i64,
+    dy: i64,
+    goal: usize,
+) -> Option<(usize, u32)> {
+    let forward = grid.offset(dx, dy);
+    let (left, right) = (grid.offset(dy, dx), grid.offset(-dy, -dx));
+    let mut steps = 0;
+    loop {
+        let next = step(i, forward);
+        if !grid.passable(next) {
+            return None;
+        }
+        steps += 1;
+        if next == goal {
+            return Some((next, steps));
+        }
+        let forced = (!grid.passable(step(i, left)) && grid.passable(step(next, left)))
+            || (!grid.passable(step(i, right)) && grid.passable(step(next, right)));
+        if forced {
+            return Some((next, steps));
+        }
+        i = next;
+    }
+}
+
+/// Steps from `i` diagonally until a cell from which a straight jump finds something.
+fn jump_diagonal(
+    grid: &CostGrid,
+    mut i: usize,
+    dx: i64,
+    dy: i64,
+    goal: usize,
+) -> Option<(usize, u32)> {
+    let (horizontal, vertical) = (grid.offset(dx, 0), grid.offset(0, dy));
+    let diagonal = grid.offset(dx, dy);
+    let mut steps = 0;
+    loop {
+        let next = step(i, diagonal);
+        if !(grid.passable(next)
+            && grid.passable(step(i, horizontal))
+            && grid.passable(step(i, vertical)))
+        {
+            return None;
+        }
+        steps += 1;
+        if next == goal
+            || jump_straight(grid, next, dx, 0, goal).is_some()
+            || jump_straight(grid, next, 0, dy, goal).is_some()
+        {
+            return Some((next, steps));
+        }
+        i = next;
+    }
+}
+
+/// Expands a chain of jump points into every cell on the straight or diagonal lines between.
+fn fill_lines(grid: &CostGrid, jump_points: &[usize]) -> Vec<usize> {
+    let mut cells = vec![jump_points[0]];
+    for pair in jump_points.windows(2) {
+        let ((ax, ay), (bx, by)) = (grid.xy(pair[0]), grid.xy(pair[1]));
+        let offset = grid.offset((bx - ax).signum(), (by - ay).signum());
+        let mut at = pair[0];
+        while at != pair[1] {
+            at = step(at, offset);
+            cells.push(at);
+        }
+    }
+    cells
+}
+
+/// A monotone priority queue on non-negative f64 keys (Ahuja et al.'s radix heap): amortised
+/// constant time per operation where a binary heap pays log n. Equal keys come out last in,
+/// first out, which favours the deepest node on a plateau of equal f.
+#[derive(Debug, Clone)]
+struct RadixHeap {
+    last: u64,
+    len: usize,
+    buckets: [Vec<(u64, u32)>; 65],
+}
+
+impl Default for RadixHeap {
+    fn default() -> Self {
+        Self {
+            last: 0,
+            len: 0,
+            buckets: std::array::from_fn(|_| Vec::new()),
+        }
+    }
+}
+
+impl RadixHeap {
+    fn clear(&mut self) {
+        self.buckets.iter_mut().for_each(Vec::clear);
+        self.last = 0;
+        self.len = 0;
+    }
+
+    fn bucket(key: u64, last: u64) -> usize {
+        (64 - (key ^ last).leading_zeros()) as usize
+    }
+
+    /// Queues `item`; a key below the last popped (float rounding of a consistent heuristic)
+    /// is raised to it.
+    fn push(&mut self, key: f64, item: u32) {
+        // Non-negative floats order like their bit patterns.
+        let key = key.max(0.0).to_bits().max(self.last);
+        self.buckets[Self::bucket(key, self.last)].push((key, item));
+        self.len += 1;
+    }
+
+    fn pop(&mut self) -> Option<u32> {
+        if self.len == 0 {
+            return None;
+        }
+        if self.buckets[0].is_empty() {
+            let b = self.buckets.iter().position(|b| !b.is_empty())?;
+            let moved = std::mem::take(&mut self.buckets[b]);
+            self.last = moved.iter().map(|&(k, _)| k).min()?;
+            for &(key, item) in &moved {
+                self.buckets[Self::bucket(key, self.last)].push((key, item));
+            }
+            // Keep the allocation of the emptied bucket.
+            let mut moved = moved;
+            moved.clear();
+            self.buckets[b] = moved;
+        }
+        self.len -= 1;
+        self.buckets[0].pop().map(|(_, item)| item)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn radix_heap_pops_in_key_order_and_lifo_among_equals() {
+        let mut heap = RadixHeap::default();
+        for (k, item) in [
+            (5.0, 1),
+            (1.5, 2),
+            (3.25, 3),
+            (1.5, 4),
+            (100.0, 5),
+            (0.0, 6),
+        ] {
+            heap.push(k, item);
+        }
+        let mut order = Vec::new();
+        while let Some(item) = heap.pop() {
+            order.push(item);
+            if item == 3 {
+                heap.push(4.0, 7);
+                heap.push(1.0, 8); // below the last key: raised to 3.25
+            }
+        }
+        assert_eq!(order, vec![6, 4, 2, 3, 8, 7, 1, 5]);
+    }
+}
