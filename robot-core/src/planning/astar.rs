@@ -19,8 +19,9 @@ pub struct PlannerConfig {
     pub min_clearance_m: f64,
     /// Cells at least this far from obstacles carry no penalty (10 × the radius).
     pub max_penalty_distance_m: f64,
-    /// Add `max_penalty_distance_m / distance` to the cost of entering a cell closer than
-    /// `max_penalty_distance_m`; off gives plain shortest paths.
+    /// Add `max_penalty_distance_m / max(distance, min_clearance_m)` to the cost of entering a
+    /// cell closer than `max_penalty_distance_m`. Costs count cell steps (1 or √2), so a
+    /// penalty of 2 weighs like two cells of travel; off gives plain shortest paths.
     pub obstacle_penalty: bool,
     /// Plan through unknown cells (log-odds 0).
     pub allow_unknown: bool,
@@ -125,7 +126,7 @@ pub struct Path {
     pub waypoints: Vec<Point2>,
     /// Length of the grid path through the cell centres, metres (before simplification).
     pub grid_length_m: f64,
-    /// The search cost (length plus penalties).
+    /// The search cost: the length in cells plus the obstacle penalties.
     pub cost: f64,
     /// Nodes expanded.
     pub expansions: u64,
@@ -220,7 +221,6 @@ impl Planner {
         let query = Query {
             start: start_padded,
             goal: goal_padded,
-            resolution_m: self.grid.resolution_m(),
             corner_cutting: self.config.allow_corner_cutting,
             budget: self.config.max_expansions.unwrap_or(u64::MAX),
         };

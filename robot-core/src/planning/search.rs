@@ -96,7 +96,6 @@ pub(super) struct Found {
 pub(super) struct Query {
     pub start: usize,
     pub goal: usize,
-    pub resolution_m: f64,
     pub corner_cutting: bool,
     pub budget: u64,
 }
@@ -195,11 +194,11 @@ fn octile_dxdy(dx: i64, dy: i64) -> f64 {
     dx.max(dy) + (SQRT_2 - 1.0) * dx.min(dy)
 }
 
-/// A* with the octile heuristic: each step costs its length plus the entered cell's penalty.
+/// A* with the octile heuristic, in cell units: each step costs its length in cells (1 or √2)
+/// plus the entered cell's penalty (a ratio of distances, so the two terms add up).
 pub(super) fn astar(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<Found, PlanError> {
     let neighbours = grid.neighbour_offsets();
     let (gx, gy) = grid.xy(q.goal);
-    let res = q.resolution_m;
     scratch.begin();
     scratch.nodes[q.start] = Node {
         g: 0.0,
@@ -240,9 +239,9 @@ pub(super) fn astar(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result
                 continue;
             }
             let length = if diagonal { SQRT_2 } else { 1.0 };
-            let candidate = g + length * res + f64::from(grid.penalty[n]);
+            let candidate = g + length + f64::from(grid.penalty[n]);
             if candidate < scratch.g(n) {
-                let h = octile_dxdy((x + dx - gx).abs(), (y + dy - gy).abs()) * res;
+                let h = octile_dxdy((x + dx - gx).abs(), (y + dy - gy).abs());
                 scratch.relax(n, candidate, i, candidate + h);
             }
         }
@@ -253,7 +252,6 @@ pub(super) fn astar(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result
 /// Jump point search over uniform costs, diagonal moves only past two free orthogonal
 /// cells. Expands only jump points, so far fewer nodes go through the open list than in A*.
 pub(super) fn jps(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<Found, PlanError> {
-    let res = q.resolution_m;
     scratch.begin();
     scratch.nodes[q.start] = Node {
         g: 0.0,
@@ -293,9 +291,9 @@ pub(super) fn jps(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<F
                 continue;
             }
             let length = if dx != 0 && dy != 0 { SQRT_2 } else { 1.0 };
-            let candidate = node.g + steps as f64 * length * res;
+            let candidate = node.g + f64::from(steps) * length;
             if candidate < scratch.g(j) {
-                let f = candidate + octile(grid, j, q.goal) * res;
+                let f = candidate + octile(grid, j, q.goal);
                 scratch.relax(j, candidate, i, f);
             }
         }
@@ -403,14 +401,20 @@ fn fill_lines(grid: &CostGrid, jump_points: &[usize]) -> Vec<usize> {
     cells
 }
 
-/// A monotone priority queue on non-negative f64 keys (Ahuja et al.'s radix heap): amortised
-/// constant time per operation where a binary heap pays log n. Equal keys come out last in,
-/// first out, which favours the deepest node on a plateau of equal f.
+/// The open list: a monotone radix heap (Ahuja et al.) on f rounded to f32, whose bit
+/// patterns order like the non-negative numbers they encode. Amortised constant time per
+/// operation where a binary heap pays log n; equal keys come out last in, first out, which
+/// favours the deepest node on a plateau of equal f. Rounding f to 24 bits reorders keys only
+/// within 6e-8 of each other.
 #[derive(Debug, Clone)]
 struct RadixHeap {
-    last: u64,
+    last: u32,
     len: usize,
-    buckets: [Vec<(u64, u32)>; 65],
+    /// Bucket b > 0 holds keys whose highest bit differing from `last` is bit b − 1; bucket 0
+    /// holds keys equal to `last`. Non-negative f32 patterns never differ in bit 31.
+    buckets: [Vec<(u32, u32)>; 32],
+    /// Bit b set when bucket b is not empty.
+    occupied: u32,
 }
 
 impl Default for RadixHeap {
@@ -419,6 +423,7 @@ impl Default for RadixHeap {
             last: 0,
             len: 0,
             buckets: std::array::from_fn(|_| Vec::new()),
+            occupied: 0,
         }
     }
 }
@@ -428,18 +433,20 @@ impl RadixHeap {
         self.buckets.iter_mut().for_each(Vec::clear);
         self.last = 0;
         self.len = 0;
+        self.occupied = 0;
     }
 
-    fn bucket(key: u64, last: u64) -> usize {
-        (64 - (key ^ last).leading_zeros()) as usize
+    fn insert(&mut self, key: u32, item: u32) {
+        let b = (32 - (key ^ self.last).leading_zeros()) as usize;
+        self.buckets[b].push((key, item));
+        self.occupied |= 1 << b;
     }
 
     /// Queues `item`; a key below the last popped (float rounding of a consistent heuristic)
     /// is raised to it.
     fn push(&mut self, key: f64, item: u32) {
-        // Non-negative floats order like their bit patterns.
-        let key = key.max(0.0).to_bits().max(self.last);
-        self.buckets[Self::bucket(key, self.last)].push((key, item));
+        let key = (key.max(0.0) as f32).to_bits().max(self.last);
+        self.insert(key, item);
         self.len += 1;
     }
 
@@ -447,20 +454,24 @@ impl RadixHeap {
         if self.len == 0 {
             return None;
         }
-        if self.buckets[0].is_empty() {
-            let b = self.buckets.iter().position(|b| !b.is_empty())?;
-            let moved = std::mem::take(&mut self.buckets[b]);
+        if self.occupied & 1 == 0 {
+            let b = self.occupied.trailing_zeros() as usize;
+            let mut moved = std::mem::take(&mut self.buckets[b]);
+            self.occupied &= !(1 << b);
             self.last = moved.iter().map(|&(k, _)| k).min()?;
             for &(key, item) in &moved {
-                self.buckets[Self::bucket(key, self.last)].push((key, item));
+                self.insert(key, item);
             }
-            // Keep the allocation of the emptied bucket.
-            let mut moved = moved;
+            // Keep the emptied bucket's allocation.
             moved.clear();
             self.buckets[b] = moved;
         }
         self.len -= 1;
-        self.buckets[0].pop().map(|(_, item)| item)
+        let popped = self.buckets[0].pop().map(|(_, item)| item);
+        if self.buckets[0].is_empty() {
+            self.occupied &= !1;
+        }
+        popped
     }
 }
 
