@@ -34,6 +34,18 @@ pub const fn is_free(log_odds: i8) -> bool {
 /// header from allocating gigabytes.
 pub const MAX_CELLS: usize = 1 << 26;
 
+/// The 8 neighbour offsets of a cell, the 4 straight ones first.
+pub const NEIGHBOURS_8: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (-1, 1),
+    (1, -1),
+    (-1, -1),
+];
+
 /// Integer cell coordinates; may lie outside a grid (then lookups return `None`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Cell {

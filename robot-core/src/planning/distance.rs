@@ -2,10 +2,11 @@
 //! centre of the nearest occupied cell (log-odds > 0); 0 on occupied cells, +∞ when the grid
 //! has no obstacle at all.
 
-use crate::grid::{is_occupied, OccupancyGrid};
+use crate::grid::{is_occupied, OccupancyGrid, NEIGHBOURS_8};
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
+use std::f64::consts::SQRT_2;
 
 /// How the distances are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -90,7 +91,8 @@ impl ObstacleDistanceGrid {
                 continue;
             }
             let (x, y) = ((index % width) as i64, (index / width) as i64);
-            for (dx, dy, step) in NEIGHBOURS_8 {
+            for (dx, dy) in NEIGHBOURS_8 {
+                let step = if dx != 0 && dy != 0 { SQRT_2 } else { 1.0 };
                 let (nx, ny) = (x + dx, y + dy);
                 if nx < 0 || ny < 0 || nx >= width as i64 || ny >= height as i64 {
                     continue;
@@ -134,18 +136,6 @@ impl ObstacleDistanceGrid {
         self.distances_m[index]
     }
 }
-
-/// The 8 neighbours with their step lengths in cells.
-const NEIGHBOURS_8: [(i64, i64, f64); 8] = [
-    (1, 0, 1.0),
-    (-1, 0, 1.0),
-    (0, 1, 1.0),
-    (0, -1, 1.0),
-    (1, 1, std::f64::consts::SQRT_2),
-    (-1, 1, std::f64::consts::SQRT_2),
-    (1, -1, std::f64::consts::SQRT_2),
-    (-1, -1, std::f64::consts::SQRT_2),
-];
 
 #[derive(Debug, PartialEq)]
 struct Front {

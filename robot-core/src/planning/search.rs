@@ -2,6 +2,7 @@
 //! (Harabor & Grastien's no-corner-cutting rules) for the uniform-cost case.
 
 use super::PlanError;
+use crate::grid::NEIGHBOURS_8;
 use std::f64::consts::SQRT_2;
 
 /// The penalty of a cell the robot may not enter.
@@ -65,21 +66,9 @@ impl CostGrid {
 
     /// The padded indices of the 8 neighbours, with dx, dy.
     pub fn neighbour_offsets(&self) -> [(i64, i64, isize); 8] {
-        DIRECTIONS.map(|(dx, dy)| (dx, dy, self.offset(dx, dy)))
+        NEIGHBOURS_8.map(|(dx, dy)| (dx, dy, self.offset(dx, dy)))
     }
 }
-
-/// Straight moves first: component labelling uses the first four alone.
-pub(super) const DIRECTIONS: [(i64, i64); 8] = [
-    (1, 0),
-    (-1, 0),
-    (0, 1),
-    (0, -1),
-    (1, 1),
-    (-1, 1),
-    (1, -1),
-    (-1, -1),
-];
 
 fn step(i: usize, offset: isize) -> usize {
     i.wrapping_add_signed(offset)
@@ -134,13 +123,20 @@ impl Scratch {
         }
     }
 
-    fn begin(&mut self) {
+    /// Starts a query: forgets the previous one and queues `start` at cost 0.
+    fn begin(&mut self, start: usize) {
         self.open.clear();
         if self.generation >= u32::MAX - 2 {
             self.nodes.iter_mut().for_each(|n| n.stamp = 0);
             self.generation = 0;
         }
         self.generation += 2;
+        self.nodes[start] = Node {
+            g: 0.0,
+            parent: NO_PARENT,
+            stamp: self.generation,
+        };
+        self.open.push(0.0, start as u32);
     }
 
     fn g(&self, i: usize) -> f64 {
@@ -199,13 +195,7 @@ fn octile_dxdy(dx: i64, dy: i64) -> f64 {
 pub(super) fn astar(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<Found, PlanError> {
     let neighbours = grid.neighbour_offsets();
     let (gx, gy) = grid.xy(q.goal);
-    scratch.begin();
-    scratch.nodes[q.start] = Node {
-        g: 0.0,
-        parent: NO_PARENT,
-        stamp: scratch.generation,
-    };
-    scratch.open.push(0.0, q.start as u32);
+    scratch.begin(q.start);
     let mut expansions = 0;
     while let Some(i) = scratch.open.pop() {
         let i = i as usize;
@@ -252,13 +242,7 @@ pub(super) fn astar(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result
 /// Jump point search over uniform costs, diagonal moves only past two free orthogonal
 /// cells. Expands only jump points, so far fewer nodes go through the open list than in A*.
 pub(super) fn jps(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<Found, PlanError> {
-    scratch.begin();
-    scratch.nodes[q.start] = Node {
-        g: 0.0,
-        parent: NO_PARENT,
-        stamp: scratch.generation,
-    };
-    scratch.open.push(0.0, q.start as u32);
+    scratch.begin(q.start);
     let mut expansions = 0;
     let mut directions = Vec::with_capacity(8);
     while let Some(i) = scratch.open.pop() {
@@ -305,7 +289,7 @@ pub(super) fn jps(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<F
 fn successor_directions(grid: &CostGrid, i: usize, parent: u32, out: &mut Vec<(i64, i64)>) {
     out.clear();
     if parent == NO_PARENT {
-        out.extend_from_slice(&DIRECTIONS);
+        out.extend_from_slice(&NEIGHBOURS_8);
         return;
     }
     let ((x, y), (px, py)) = (grid.xy(i), grid.xy(parent as usize));

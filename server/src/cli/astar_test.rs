@@ -25,6 +25,8 @@ pub struct GridReport {
     pub fail_us: Option<Summary>,
     /// The smallest clearance along any returned path, metres (capped at 1 m).
     pub min_clearance_m: Option<f64>,
+    /// Time to prepare the planner for the map (distances, costs, components), µs.
+    pub setup_us: f64,
 }
 
 #[derive(Serialize)]
@@ -67,7 +69,9 @@ pub fn run_grid(name: &str, map: &Path, poses: &Path, repeats: u32) -> Result<Gr
     let text = read_text(poses)?;
     let cases = course_suite::parse_poses(&text)
         .with_context(|| format!("{}: invalid poses", poses.display()))?;
+    let started = Instant::now();
     let mut planner = Planner::new(&grid, PlannerConfig::default())?;
+    let setup_us = started.elapsed().as_secs_f64() * 1e6;
     let (mut success_us, mut fail_us) = (Vec::new(), Vec::new());
     let mut passed = 0;
     let mut min_clearance: Option<f64> = None;
@@ -102,6 +106,7 @@ pub fn run_grid(name: &str, map: &Path, poses: &Path, repeats: u32) -> Result<Gr
         success_us: Summary::of(&success_us),
         fail_us: Summary::of(&fail_us),
         min_clearance_m: min_clearance,
+        setup_us,
     })
 }
 
@@ -123,12 +128,13 @@ pub fn run(dir: &Path, repeats: u32, json: bool) -> Result<bool> {
 fn print_table(grids: &[GridReport], repeats: u32) {
     println!("A* suite, {repeats} run(s) per case, times in µs");
     println!(
-        "{:<8} {:>6}  {:<44}  {:<44}  {:>9}",
+        "{:<8} {:>6}  {:<44}  {:<44}  {:>9} {:>9}",
         "grid",
         "passed",
         "successful: n min mean median max std",
         "failed: n min mean median max std",
-        "clear m"
+        "clear m",
+        "setup µs"
     );
     let cell = |s: &Option<Summary>| match s {
         Some(s) => format!(
@@ -139,14 +145,15 @@ fn print_table(grids: &[GridReport], repeats: u32) {
     };
     for g in grids {
         println!(
-            "{:<8} {:>3}/{:<2}  {:<44}  {:<44}  {:>9}",
+            "{:<8} {:>3}/{:<2}  {:<44}  {:<44}  {:>9} {:>9.0}",
             g.name,
             g.passed,
             g.cases,
             cell(&g.success_us),
             cell(&g.fail_us),
             g.min_clearance_m
-                .map_or("-".to_owned(), |c| format!("{c:.4}"))
+                .map_or("-".to_owned(), |c| format!("{c:.4}")),
+            g.setup_us
         );
     }
 }
