@@ -1,8 +1,11 @@
-//! The MBot's autonomy algorithms: geometry, occupancy grids, obstacle distances and planning.
+//! The MBot's autonomy algorithms: geometry, occupancy grids, obstacle distances, planning,
+//! mapping, localization and SLAM, and the readers of the logs they are measured on.
 //!
 //! Pure, deterministic and synchronous: no async runtime, no hardware, no I/O beyond parsing
 //! bytes and text, so every algorithm is callable from a unit test.
 
 pub mod geometry;
 pub mod grid;
+pub mod logs;
 pub mod planning;
+pub mod scan;

@@ -1,0 +1,108 @@
+//! Lidar scans in the robot frame, and poses stamped with time.
+
+use crate::geometry::Pose2;
+use serde::{Deserialize, Serialize};
+
+/// One lidar return.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Beam {
+    /// Measured range, metres; 0 or anything ≥ the scan's `max_range_m` means no return.
+    pub range_m: f32,
+    /// Direction in the robot frame, radians, counter-clockwise from +x (forward).
+    pub angle_rad: f32,
+    /// When the beam was measured, µs (same clock as the poses).
+    pub time_us: i64,
+}
+
+/// One rotation of the lidar.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LidarScan {
+    /// The scan's own timestamp, µs (usually its first or last beam).
+    pub time_us: i64,
+    /// The beams, in the order measured.
+    pub beams: Vec<Beam>,
+    /// Ranges at or beyond this are "no return", metres.
+    pub max_range_m: f32,
+}
+
+impl LidarScan {
+    /// Whether a beam measured an obstacle (not a no-return or max-range reading).
+    pub fn is_return(&self, beam: &Beam) -> bool {
+        beam.range_m.is_finite() && beam.range_m > 0.0 && beam.range_m < self.max_range_m
+    }
+
+    /// Time of the first and the last beam (the scan's own time when it has none), µs.
+    pub fn time_span_us(&self) -> (i64, i64) {
+        let first = self.beams.iter().map(|b| b.time_us).min();
+        let last = self.beams.iter().map(|b| b.time_us).max();
+        (first.unwrap_or(self.time_us), last.unwrap_or(self.time_us))
+    }
+}
+
+/// A pose at a time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StampedPose {
+    /// µs.
+    pub time_us: i64,
+    /// The pose.
+    pub pose: Pose2,
+}
+
+/// Interpolates between two stamped poses (linear in x, y; shortest way round in heading),
+/// clamped to the interval.
+pub fn interpolate(a: &StampedPose, b: &StampedPose, time_us: i64) -> Pose2 {
+    if b.time_us <= a.time_us {
+        return b.pose;
+    }
+    let t = ((time_us - a.time_us) as f64 / (b.time_us - a.time_us) as f64).clamp(0.0, 1.0);
+    let dtheta = crate::geometry::wrap_angle(b.pose.theta - a.pose.theta);
+    Pose2::new(
+        a.pose.x + t * (b.pose.x - a.pose.x),
+        a.pose.y + t * (b.pose.y - a.pose.y),
+        a.pose.theta + t * dtheta,
+    )
+}
+
+/// The pose at `time_us` in a time-sorted trajectory, interpolated between its neighbours;
+/// `None` outside the trajectory's span.
+pub fn pose_at(trajectory: &[StampedPose], time_us: i64) -> Option<Pose2> {
+    let after = trajectory.partition_point(|p| p.time_us < time_us);
+    if after == trajectory.len() {
+        return None;
+    }
+    if trajectory[after].time_us == time_us {
+        return Some(trajectory[after].pose);
+    }
+    let before = after.checked_sub(1)?;
+    Some(interpolate(&trajectory[before], &trajectory[after], time_us))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stamped(time_us: i64, x: f64, theta: f64) -> StampedPose {
+        StampedPose {
+            time_us,
+            pose: Pose2::new(x, 0.0, theta),
+        }
+    }
+
+    #[test]
+    fn interpolation_takes_the_short_way_round() {
+        let a = stamped(0, 0.0, 3.0);
+        let b = stamped(100, 1.0, -3.0);
+        let mid = interpolate(&a, &b, 50);
+        assert!((mid.x - 0.5).abs() < 1e-12);
+        assert!((mid.theta.abs() - std::f64::consts::PI).abs() < 1e-9, "{}", mid.theta);
+    }
+
+    #[test]
+    fn pose_at_is_none_outside_the_trajectory() {
+        let t = [stamped(10, 0.0, 0.0), stamped(20, 1.0, 0.0), stamped(40, 2.0, 0.0)];
+        assert_eq!(pose_at(&t, 5), None);
+        assert_eq!(pose_at(&t, 41), None);
+        assert_eq!(pose_at(&t, 10).map(|p| p.x), Some(0.0));
+        assert!((pose_at(&t, 30).expect("inside").x - 1.5).abs() < 1e-12);
+    }
+}
