@@ -1,9 +1,10 @@
 //! Moving AI benchmark: botlab's planner against the `pathfinding` crate's generic A* on the
 //! same queries, in the same run. `cargo bench -p robot-core --bench movingai`.
 
+use robot_core::eval::Summary;
 use robot_core::grid::{is_occupied, Cell, OccupancyGrid};
 use robot_core::planning::movingai::{self, Scenario};
-use robot_core::planning::{Planner, PlannerConfig};
+use robot_core::planning::Planner;
 use std::time::Instant;
 
 const REPEATS: usize = 5;
@@ -11,18 +12,13 @@ const REPEATS: usize = 5;
 const SCALE: f64 = 1e6;
 
 struct Row {
-    mean_us: f64,
-    median_us: f64,
-    max_us: f64,
+    times_us: Summary,
     mismatches: usize,
 }
 
-fn summarise(mut times_us: Vec<f64>, mismatches: usize) -> Row {
-    times_us.sort_by(f64::total_cmp);
+fn summarise(times_us: &[f64], mismatches: usize) -> Row {
     Row {
-        mean_us: times_us.iter().sum::<f64>() / times_us.len() as f64,
-        median_us: times_us[times_us.len() / 2],
-        max_us: times_us[times_us.len() - 1],
+        times_us: Summary::of(times_us).expect("every map has scenarios"),
         mismatches,
     }
 }
@@ -32,14 +28,7 @@ fn mismatch(length: f64, s: &Scenario) -> bool {
 }
 
 fn botlab(grid: &OccupancyGrid, scenarios: &[Scenario]) -> Row {
-    let config = PlannerConfig {
-        robot_radius_m: 0.0,
-        min_clearance_m: 0.0,
-        obstacle_penalty: false,
-        allow_corner_cutting: false,
-        ..PlannerConfig::default()
-    };
-    let mut planner = Planner::new(grid, config).expect("valid config");
+    let mut planner = Planner::new(grid, movingai::benchmark_config()).expect("valid config");
     let (mut times, mut mismatches) = (Vec::new(), 0);
     for _ in 0..REPEATS {
         for s in scenarios {
@@ -50,7 +39,7 @@ fn botlab(grid: &OccupancyGrid, scenarios: &[Scenario]) -> Row {
             mismatches += usize::from(path.map_or(true, |p| mismatch(p.grid_length_m, s)));
         }
     }
-    summarise(times, mismatches / REPEATS)
+    summarise(&times, mismatches / REPEATS)
 }
 
 fn pathfinding_astar(grid: &OccupancyGrid, scenarios: &[Scenario]) -> Row {
@@ -105,7 +94,7 @@ fn pathfinding_astar(grid: &OccupancyGrid, scenarios: &[Scenario]) -> Row {
             mismatches += usize::from(result.is_none_or(|(_, c)| mismatch(c as f64 / SCALE, s)));
         }
     }
-    summarise(times, mismatches / REPEATS)
+    summarise(&times, mismatches / REPEATS)
 }
 
 fn main() {
@@ -118,8 +107,8 @@ fn main() {
     for name in ["arena", "den312d", "lak303d"] {
         let read = |file: String| std::fs::read_to_string(data.join(&file)).expect("bundled data");
         let grid = movingai::parse_map(&read(format!("{name}.map"))).expect("valid map");
-        let scenarios =
-            movingai::parse_scenarios(&read(format!("{name}.map.scen"))).expect("valid scen");
+        let scenarios = movingai::parse_scenarios(&read(format!("{name}.map.scen")), &grid)
+            .expect("valid scen");
         for (planner, row) in [
             ("botlab (JPS)", botlab(&grid, &scenarios)),
             ("pathfinding::astar", pathfinding_astar(&grid, &scenarios)),
@@ -127,9 +116,9 @@ fn main() {
             println!(
                 "{name:<9} {:>9} {planner:<22} {:>9.1} {:>9.1} {:>9.1} {:>10}",
                 scenarios.len(),
-                row.mean_us,
-                row.median_us,
-                row.max_us,
+                row.times_us.mean,
+                row.times_us.median,
+                row.times_us.max,
                 row.mismatches
             );
         }

@@ -4,8 +4,11 @@
 //! Pure, deterministic and synchronous: no async runtime, no hardware, no I/O beyond parsing
 //! bytes and text, so every algorithm is callable from a unit test.
 
+pub mod eval;
 pub mod geometry;
 pub mod grid;
+pub mod localization;
 pub mod logs;
+pub mod mapping;
 pub mod planning;
 pub mod scan;

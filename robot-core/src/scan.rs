@@ -74,7 +74,11 @@ pub fn pose_at(trajectory: &[StampedPose], time_us: i64) -> Option<Pose2> {
         return Some(trajectory[after].pose);
     }
     let before = after.checked_sub(1)?;
-    Some(interpolate(&trajectory[before], &trajectory[after], time_us))
+    Some(interpolate(
+        &trajectory[before],
+        &trajectory[after],
+        time_us,
+    ))
 }
 
 #[cfg(test)]
@@ -94,12 +98,20 @@ mod tests {
         let b = stamped(100, 1.0, -3.0);
         let mid = interpolate(&a, &b, 50);
         assert!((mid.x - 0.5).abs() < 1e-12);
-        assert!((mid.theta.abs() - std::f64::consts::PI).abs() < 1e-9, "{}", mid.theta);
+        assert!(
+            (mid.theta.abs() - std::f64::consts::PI).abs() < 1e-9,
+            "{}",
+            mid.theta
+        );
     }
 
     #[test]
     fn pose_at_is_none_outside_the_trajectory() {
-        let t = [stamped(10, 0.0, 0.0), stamped(20, 1.0, 0.0), stamped(40, 2.0, 0.0)];
+        let t = [
+            stamped(10, 0.0, 0.0),
+            stamped(20, 1.0, 0.0),
+            stamped(40, 2.0, 0.0),
+        ];
         assert_eq!(pose_at(&t, 5), None);
         assert_eq!(pose_at(&t, 41), None);
         assert_eq!(pose_at(&t, 10).map(|p| p.x), Some(0.0));

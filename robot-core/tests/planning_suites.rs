@@ -3,7 +3,7 @@
 
 use robot_core::grid::OccupancyGrid;
 use robot_core::planning::course_suite::{self, COURSE_ROBOT_RADIUS_M};
-use robot_core::planning::{movingai, Planner, PlannerConfig};
+use robot_core::planning::{movingai, Planner, PlannerConfig, SearchKernel};
 use std::path::PathBuf;
 
 fn data(path: &str) -> PathBuf {
@@ -90,23 +90,14 @@ fn course_suite_passes_with_brushfire_distances() {
     });
 }
 
-fn movingai_config(allow_corner_cutting: bool, obstacle_penalty: bool) -> PlannerConfig {
-    PlannerConfig {
-        robot_radius_m: 0.0,
-        min_clearance_m: 0.0,
-        obstacle_penalty,
-        allow_corner_cutting,
-        ..PlannerConfig::default()
-    }
-}
-
 #[test]
 fn movingai_scenarios_get_their_optimal_length() {
     for name in ["arena", "den312d", "lak303d"] {
         let grid = movingai::parse_map(&read(&format!("movingai/{name}.map"))).expect("map");
         let scenarios =
-            movingai::parse_scenarios(&read(&format!("movingai/{name}.map.scen"))).expect("scen");
-        let mut planner = Planner::new(&grid, movingai_config(false, false)).expect("config");
+            movingai::parse_scenarios(&read(&format!("movingai/{name}.map.scen")), &grid)
+                .expect("scen");
+        let mut planner = Planner::new(&grid, movingai::benchmark_config()).expect("config");
         for (i, s) in scenarios.iter().enumerate() {
             let path = planner
                 .plan(s.start_point(&grid), s.goal_point(&grid))
@@ -122,19 +113,18 @@ fn movingai_scenarios_get_their_optimal_length() {
     }
 }
 
-/// The A* kernel (forced by a zero-weight penalty switch that leaves costs uniform) and jump
-/// point search find equally long paths.
+/// The A* kernel and jump point search find equally long paths.
 #[test]
 fn jump_point_search_agrees_with_astar_on_den312d() {
     let grid = movingai::parse_map(&read("movingai/den312d.map")).expect("map");
-    let scenarios = movingai::parse_scenarios(&read("movingai/den312d.map.scen")).expect("scen");
-    let mut jps = Planner::new(&grid, movingai_config(false, false)).expect("config");
-    // Obstacle penalty on with a penalty band narrower than a cell: A*, with uniform costs.
+    let scenarios =
+        movingai::parse_scenarios(&read("movingai/den312d.map.scen"), &grid).expect("scen");
+    let mut jps = Planner::new(&grid, movingai::benchmark_config()).expect("config");
     let mut astar = Planner::new(
         &grid,
         PlannerConfig {
-            max_penalty_distance_m: 0.5,
-            ..movingai_config(false, true)
+            search: SearchKernel::AStar,
+            ..movingai::benchmark_config()
         },
     )
     .expect("config");

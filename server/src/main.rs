@@ -2,7 +2,6 @@
 
 mod cli;
 mod files;
-mod stats;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;

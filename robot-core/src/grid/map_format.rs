@@ -40,20 +40,20 @@ pub enum MapParseErrorKind {
     #[error(transparent)]
     Geometry(#[from] GridError),
     /// A cell value is not an integer.
-    #[error("cell {column} is `{token}`, not an integer")]
+    #[error("value {column} is `{token}`, not an integer")]
     NotAnInteger {
-        /// 0-based column.
+        /// 1-based position in the row.
         column: usize,
         /// The text found.
         token: String,
     },
-    /// A cell value is outside the i8 range.
-    #[error("cell {column} is {value}, outside −128…127")]
+    /// A cell value is an integer outside the i8 range.
+    #[error("value {column} is {token}, outside −128…127")]
     OutOfRange {
-        /// 0-based column.
+        /// 1-based position in the row.
         column: usize,
-        /// The value found.
-        value: i64,
+        /// The text found.
+        token: String,
     },
     /// A row has the wrong number of cells.
     #[error("row has {found} cells, expected {expected}")]
@@ -141,17 +141,16 @@ impl OccupancyGrid {
                         },
                     ));
                 }
-                let value: i64 = token.parse().map_err(|_| {
-                    err(
-                        line_no,
-                        MapParseErrorKind::NotAnInteger {
-                            column,
-                            token: token.to_owned(),
-                        },
-                    )
+                let value = token.parse::<i8>().map_err(|_| {
+                    let digits = token.strip_prefix(['-', '+']).unwrap_or(token);
+                    let (column, token) = (column + 1, token.to_owned());
+                    let kind = if !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()) {
+                        MapParseErrorKind::OutOfRange { column, token }
+                    } else {
+                        MapParseErrorKind::NotAnInteger { column, token }
+                    };
+                    err(line_no, kind)
                 })?;
-                let value = i8::try_from(value)
-                    .map_err(|_| err(line_no, MapParseErrorKind::OutOfRange { column, value }))?;
                 cells.push(value);
             }
             if cells.len() - before != width {
@@ -167,8 +166,14 @@ impl OccupancyGrid {
         if let Some((line_no, _)) = lines.find(|(_, l)| !l.trim().is_empty()) {
             return Err(err(line_no, MapParseErrorKind::TrailingData));
         }
-        OccupancyGrid::from_cells(width, height, resolution_m, origin, cells)
-            .map_err(|e| err(1, e.into()))
+        // The geometry was checked above and every row has `width` cells.
+        Ok(OccupancyGrid {
+            width,
+            height,
+            resolution_m,
+            origin,
+            cells,
+        })
     }
 
     /// Writes the `.map` text format, byte for byte as the course's C++ writes it.
@@ -298,17 +303,27 @@ mod tests {
         assert_eq!(e.line, 2);
         assert!(matches!(
             e.kind,
-            MapParseErrorKind::NotAnInteger { column: 1, .. }
+            MapParseErrorKind::NotAnInteger { column: 2, .. }
         ));
         let e = parse_error("0 0 2 2 0.1\n1 2\n3 128\n");
         assert_eq!(e.line, 3);
-        assert!(matches!(
+        assert_eq!(
             e.kind,
-            MapParseErrorKind::OutOfRange { value: 128, .. }
-        ));
+            MapParseErrorKind::OutOfRange {
+                column: 2,
+                token: "128".into()
+            }
+        );
+        for token in ["-129", "99999999999999999999", "+300"] {
+            let e = parse_error(&format!("0 0 2 2 0.1\n1 2\n{token} 0\n"));
+            assert!(
+                matches!(e.kind, MapParseErrorKind::OutOfRange { column: 1, .. }),
+                "{token}: {e}"
+            );
+        }
         assert!(matches!(
-            parse_error("0 0 2 2 0.1\n1 2\n-129 0\n").kind,
-            MapParseErrorKind::OutOfRange { value: -129, .. }
+            parse_error("0 0 2 2 0.1\n1 2\n1.5 0\n").kind,
+            MapParseErrorKind::NotAnInteger { .. }
         ));
         let e = parse_error("0 0 2 3 0.1\n1 2\n3 4\n");
         assert_eq!(e.line, 4);

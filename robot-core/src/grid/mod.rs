@@ -30,8 +30,9 @@ pub const fn is_free(log_odds: i8) -> bool {
     log_odds < 0
 }
 
-/// The largest grid accepted, in cells: 64 Mi cells (a 200 m square at 2.5 cm) keeps a bad
-/// header from allocating gigabytes.
+/// The largest grid accepted, in cells: 64 Mi cells (a 200 m square at 2.5 cm, 64 MB of
+/// log-odds). It stops a bad header from allocating without bound; planning on a grid this
+/// large needs about 33 bytes a cell.
 pub const MAX_CELLS: usize = 1 << 26;
 
 /// The 8 neighbour offsets of a cell, the 4 straight ones first.
@@ -196,10 +197,18 @@ impl OccupancyGrid {
     /// The cell containing a map-frame point: floor((p − origin) / resolution). It may lie
     /// outside the grid.
     pub fn cell_of(&self, p: Point2) -> Cell {
-        // Saturating float→int casts keep absurd inputs (±∞, NaN → 0) from wrapping around.
+        // Saturating casts keep ±∞ from wrapping around; NaN (which would cast to 0, a cell
+        // inside the grid) goes to the far corner instead.
+        let index = |v: f64| {
+            if v.is_nan() {
+                i64::MIN
+            } else {
+                v.floor() as i64
+            }
+        };
         Cell::new(
-            ((p.x - self.origin.x) / self.resolution_m).floor() as i64,
-            ((p.y - self.origin.y) / self.resolution_m).floor() as i64,
+            index((p.x - self.origin.x) / self.resolution_m),
+            index((p.y - self.origin.y) / self.resolution_m),
         )
     }
 
@@ -290,6 +299,8 @@ mod tests {
         let g = grid();
         assert!(!g.contains(g.cell_of(Point2::new(f64::INFINITY, 0.0))));
         assert!(!g.contains(g.cell_of(Point2::new(f64::NEG_INFINITY, 0.0))));
+        assert!(!g.contains(g.cell_of(Point2::new(f64::NAN, 0.0))));
+        assert!(!g.contains(g.cell_of(Point2::new(0.0, f64::NAN))));
     }
 
     #[test]

@@ -25,7 +25,9 @@ pub struct PlannerConfig {
     pub obstacle_penalty: bool,
     /// Plan through unknown cells (log-odds 0).
     pub allow_unknown: bool,
-    /// Allow a diagonal step past a forbidden cell beside it.
+    /// Allow a diagonal step past a forbidden cell beside it (the segment between the two cell
+    /// centres still keeps the radius: it passes the corner at √4.5 cells from any obstacle
+    /// that leaves both ends free).
     pub allow_corner_cutting: bool,
     /// Drop waypoints where the straight segment that replaces them keeps the clearance.
     pub simplify_path: bool,
@@ -33,6 +35,19 @@ pub struct PlannerConfig {
     pub max_expansions: Option<u64>,
     /// How obstacle distances are computed.
     pub distance_transform: DistanceTransform,
+    /// Which search runs.
+    pub search: SearchKernel,
+}
+
+/// The search algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SearchKernel {
+    /// Jump point search where it is exact (no penalty, no corner cutting), else A*.
+    #[default]
+    Auto,
+    /// Always A*.
+    AStar,
 }
 
 impl Default for PlannerConfig {
@@ -48,6 +63,7 @@ impl Default for PlannerConfig {
             simplify_path: false,
             max_expansions: None,
             distance_transform: DistanceTransform::Exact,
+            search: SearchKernel::Auto,
         }
     }
 }
@@ -225,7 +241,8 @@ impl Planner {
             budget: self.config.max_expansions.unwrap_or(u64::MAX),
         };
         // Jump point search is exact only for uniform costs without corner cutting.
-        let found = if self.config.obstacle_penalty || self.config.allow_corner_cutting {
+        let jps_exact = !self.config.obstacle_penalty && !self.config.allow_corner_cutting;
+        let found = if !jps_exact || self.config.search == SearchKernel::AStar {
             search::astar(&self.costs, &mut self.scratch, &query)?
         } else {
             search::jps(&self.costs, &mut self.scratch, &query)?
@@ -296,7 +313,9 @@ impl Planner {
             let p = Point2::new(a.x + t * (b.x - a.x), a.y + t * (b.y - a.y));
             self.traversable_index(p).is_some_and(|i| {
                 let center = self.grid.cell_center(self.grid.cell_at_index(i));
-                let clearance_m = self.distances.at_index(i) - p.distance_to(center) - step_m / 2.0;
+                let distance_m = self.distances.at_index(i)
+                    * self.config.distance_transform.lower_bound_factor();
+                let clearance_m = distance_m - p.distance_to(center) - step_m / 2.0;
                 clearance_m > self.config.robot_radius_m
             })
         })
@@ -336,13 +355,17 @@ fn label_components(costs: &CostGrid, corner_cutting: bool) -> Vec<u32> {
     labels
 }
 
+/// The entry penalty of a cell; forbidden when its true distance may be within the radius.
 fn cell_penalty(config: &PlannerConfig, log_odds: i8, distance_m: f64) -> f32 {
-    if distance_m <= config.robot_radius_m
+    let safe_distance_m = distance_m * config.distance_transform.lower_bound_factor();
+    if safe_distance_m <= config.robot_radius_m
         || (!config.allow_unknown && log_odds == LOG_ODDS_UNKNOWN)
     {
         FORBIDDEN
     } else if config.obstacle_penalty && distance_m < config.max_penalty_distance_m {
-        (config.max_penalty_distance_m / distance_m.max(config.min_clearance_m)) as f32
+        // Capped below +∞, which means forbidden.
+        ((config.max_penalty_distance_m / distance_m.max(config.min_clearance_m)) as f32)
+            .min(f32::MAX)
     } else {
         0.0
     }
@@ -643,12 +666,10 @@ mod tests {
                 ..point_config()
             };
             let mut jps = Planner::new(&grid, strict.clone()).expect("config");
-            // A zero-width penalty band keeps costs uniform but selects the A* kernel.
             let mut astar = Planner::new(
                 &grid,
                 PlannerConfig {
-                    obstacle_penalty: true,
-                    max_penalty_distance_m: 0.5,
+                    search: SearchKernel::AStar,
                     ..strict
                 },
             )

@@ -74,7 +74,10 @@ pub fn parse_poses(text: &str) -> Result<Vec<SuiteCase>, PosesParseError> {
     if cases.len() != count {
         return Err(err(
             text.lines().count().max(1),
-            format!("{} of {count} cases", cases.len()),
+            format!(
+                "file ends after {} of the {count} cases announced on line 1",
+                cases.len()
+            ),
         ));
     }
     if let Some((line, _)) = lines.next() {
@@ -101,7 +104,10 @@ impl Verdict {
 
 /// Judges a path (empty when the planner returned none) as the course's `astar_test` does.
 pub fn judge(grid: &OccupancyGrid, goal: Point2, path: &[Point2], robot_radius_m: f64) -> Verdict {
-    let found = path.len() > 1 && path.last().map(|&p| grid.cell_of(p)) == Some(grid.cell_of(goal));
+    let finite = path.iter().all(|p| p.is_finite());
+    let found = finite
+        && path.len() > 1
+        && path.last().map(|&p| grid.cell_of(p)) == Some(grid.cell_of(goal));
     let valid = path.len() > 1
         && path
             .iter()
@@ -119,7 +125,10 @@ pub fn is_safe_cell(grid: &OccupancyGrid, cell: Cell, robot_radius_m: f64) -> bo
                 continue;
             }
             if grid
-                .get(Cell::new(cell.x + dx, cell.y + dy))
+                .get(Cell::new(
+                    cell.x.saturating_add(dx),
+                    cell.y.saturating_add(dy),
+                ))
                 .is_some_and(is_occupied)
             {
                 return false;
@@ -135,11 +144,22 @@ pub fn min_clearance_m(grid: &OccupancyGrid, path: &[Point2], reach_m: f64) -> f
     let resolution_m = grid.resolution_m();
     let margin = (reach_m / resolution_m).ceil() as i64 + 1;
     let mut clearance = reach_m;
+    // The box around each segment, clamped to the grid (nothing outside it is occupied).
+    let clamp = |v: i64, size: usize| v.clamp(0, size as i64 - 1);
     for segment in path.windows(2) {
         let (a, b) = (segment[0], segment[1]);
         let (ca, cb) = (grid.cell_of(a), grid.cell_of(b));
-        for y in ca.y.min(cb.y) - margin..=ca.y.max(cb.y) + margin {
-            for x in ca.x.min(cb.x) - margin..=ca.x.max(cb.x) + margin {
+        let (w, h) = (grid.width(), grid.height());
+        let (x0, x1) = (
+            clamp(ca.x.min(cb.x).saturating_sub(margin), w),
+            clamp(ca.x.max(cb.x).saturating_add(margin), w),
+        );
+        let (y0, y1) = (
+            clamp(ca.y.min(cb.y).saturating_sub(margin), h),
+            clamp(ca.y.max(cb.y).saturating_add(margin), h),
+        );
+        for y in y0..=y1 {
+            for x in x0..=x1 {
                 let cell = Cell::new(x, y);
                 if grid.get(cell).is_some_and(is_occupied) {
                     clearance = clearance.min(point_segment_distance(grid.cell_center(cell), a, b));
@@ -212,6 +232,11 @@ mod tests {
         // (0.625, 0.525) is cell (12, 10): two cells from the obstacle, within 0.1 m.
         let near = [Point2::new(0.1, 0.1), Point2::new(0.625, 0.525), goal];
         assert!(!judge(&grid, goal, &near, 0.1).valid);
+        let nan = [Point2::new(f64::NAN, 0.1), Point2::new(f64::NAN, f64::NAN)];
+        assert!(!judge(&grid, Point2::new(0.01, 0.01), &nan, 0.1).found);
+        let far = [Point2::new(-1e6, 0.1), Point2::new(1e6, 0.1)];
+        // A segment across the whole plane, 0.425 m below the obstacle's centre.
+        assert!((min_clearance_m(&grid, &far, 1.0) - 0.425).abs() < 1e-9);
         let short = [Point2::new(0.9, 0.1)];
         assert!(!judge(&grid, goal, &short, 0.1).found);
         let wrong_end = [Point2::new(0.1, 0.1), Point2::new(0.8, 0.1)];

@@ -28,6 +28,17 @@ pub struct ObstacleDistanceGrid {
     distances_m: Vec<f64>,
 }
 
+impl DistanceTransform {
+    /// A factor that turns this transform's distances into lower bounds of the true Euclidean
+    /// ones: the brushfire overestimates by up to √(4 − 2√2) ≈ 1.082.
+    pub fn lower_bound_factor(self) -> f64 {
+        match self {
+            DistanceTransform::Exact => 1.0,
+            DistanceTransform::Brushfire => 1.0 / (4.0 - 2.0 * SQRT_2).sqrt(),
+        }
+    }
+}
+
 impl ObstacleDistanceGrid {
     /// Computes the distances of `grid` with the chosen transform.
     pub fn new(grid: &OccupancyGrid, transform: DistanceTransform) -> Self {

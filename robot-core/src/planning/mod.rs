@@ -7,5 +7,5 @@ pub mod distance;
 pub mod movingai;
 mod search;
 
-pub use astar::{Path, PlanError, Planner, PlannerConfig, PlannerConfigError};
+pub use astar::{Path, PlanError, Planner, PlannerConfig, PlannerConfigError, SearchKernel};
 pub use distance::{DistanceTransform, ObstacleDistanceGrid};

@@ -1,5 +1,6 @@
 //! The Moving AI grid benchmark (Sturtevant 2012): `.map` grids and `.scen` scenarios.
 
+use super::PlannerConfig;
 use crate::geometry::Point2;
 use crate::grid::{Cell, OccupancyGrid, LOG_ODDS_FREE_MIN, LOG_ODDS_OCCUPIED_MAX};
 use thiserror::Error;
@@ -25,27 +26,30 @@ fn err(line: usize, message: impl Into<String>) -> MovingAiParseError {
 /// free, the rest occupied; the file's top row becomes the highest y.
 pub fn parse_map(text: &str) -> Result<OccupancyGrid, MovingAiParseError> {
     let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end()));
-    let mut header = |key: &str| -> Result<usize, MovingAiParseError> {
+    let mut last_line = 0;
+    let mut header = |key: &str| -> Result<(usize, &str), MovingAiParseError> {
         let (line, text) = lines
             .next()
-            .ok_or(err(1, format!("missing `{key}` line")))?;
-        let value = text
-            .strip_prefix(key)
-            .ok_or_else(|| err(line, format!("expected `{key}`")))?
-            .trim();
-        if key == "map" || key == "type" {
-            return Ok(0);
+            .ok_or_else(|| err(last_line + 1, format!("missing `{key}` line")))?;
+        last_line = line;
+        let mut fields = text.split_whitespace();
+        if fields.next() != Some(key) {
+            return Err(err(line, format!("expected `{key}`")));
         }
+        Ok((line, fields.next().unwrap_or("")))
+    };
+    let size = |(line, value): (usize, &str)| {
         value
-            .parse()
+            .parse::<usize>()
             .map_err(|_| err(line, format!("`{value}` is not a size")))
     };
     header("type")?;
-    let height = header("height")?;
-    let width = header("width")?;
+    let height_field = header("height")?;
+    let height = size(height_field)?;
+    let width = size(header("width")?)?;
     header("map")?;
     let mut grid = OccupancyGrid::new(width, height, 1.0, Point2::default())
-        .map_err(|e| err(2, e.to_string()))?;
+        .map_err(|e| err(height_field.0, e.to_string()))?;
     for row in 0..height {
         let (line, text) = lines
             .next()
@@ -66,6 +70,18 @@ pub fn parse_map(text: &str) -> Result<OccupancyGrid, MovingAiParseError> {
         }
     }
     Ok(grid)
+}
+
+/// The benchmark's rules for the planner: exact shortest paths for a point robot, no corner
+/// cutting.
+pub fn benchmark_config() -> PlannerConfig {
+    PlannerConfig {
+        robot_radius_m: 0.0,
+        min_clearance_m: 0.0,
+        obstacle_penalty: false,
+        allow_corner_cutting: false,
+        ..PlannerConfig::default()
+    }
 }
 
 /// One scenario: a query with its optimal length (8-connected, √2 diagonals, no corner
@@ -101,8 +117,12 @@ fn to_point(grid: &OccupancyGrid, (x, y): (u32, u32)) -> Point2 {
     ))
 }
 
-/// Reads a `.scen` file (version 1).
-pub fn parse_scenarios(text: &str) -> Result<Vec<Scenario>, MovingAiParseError> {
+/// Reads a `.scen` file (version 1) for `grid`: the map size each scenario names must be the
+/// grid's, and its cells inside it.
+pub fn parse_scenarios(
+    text: &str,
+    grid: &OccupancyGrid,
+) -> Result<Vec<Scenario>, MovingAiParseError> {
     let mut scenarios = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line_no = i + 1;
@@ -123,10 +143,28 @@ pub fn parse_scenarios(text: &str) -> Result<Vec<Scenario>, MovingAiParseError> 
             .ok()
             .filter(|v| v.is_finite() && *v >= 0.0)
             .ok_or_else(|| err(line_no, format!("`{}` is not a length", fields[8])))?;
+        let (width, height) = (int(2)?, int(3)?);
+        if (width as usize, height as usize) != (grid.width(), grid.height()) {
+            return Err(err(
+                line_no,
+                format!(
+                    "scenario is for a {width}×{height} map, this one is {}×{}",
+                    grid.width(),
+                    grid.height()
+                ),
+            ));
+        }
+        let (start, goal) = ((int(4)?, int(5)?), (int(6)?, int(7)?));
+        if [start, goal]
+            .iter()
+            .any(|&(x, y)| x >= width || y >= height)
+        {
+            return Err(err(line_no, "start or goal outside the map"));
+        }
         scenarios.push(Scenario {
             bucket: int(0)?,
-            start: (int(4)?, int(5)?),
-            goal: (int(6)?, int(7)?),
+            start,
+            goal,
             optimal_length,
         });
     }
@@ -157,9 +195,20 @@ mod tests {
         assert_eq!(line("type octile\nheight x\n"), 2);
         assert_eq!(line("type octile\nheight 2\nwidth 2\nmap\n..\n.\n"), 6);
         assert_eq!(line("type octile\nheight 2\nwidth 2\nmap\n..\n"), 6);
-        let scen = |t: &str| parse_scenarios(t).expect_err("malformed").line;
+        assert_eq!(line("type octile\n"), 2);
+        assert_eq!(line("type octile\nheight 2\nwidth x\n"), 3);
+        assert_eq!(line("type octile\nheight 2\nwidth 2\nmapfoo\n"), 4);
+        let grid = parse_map("type octile\nheight 4\nwidth 4\nmap\n....\n....\n....\n....\n")
+            .expect("valid");
+        let scen = |t: &str| parse_scenarios(t, &grid).expect_err("malformed").line;
         assert_eq!(scen("version 1\n0 m 4 4 1 1 2 2 x\n"), 2);
         assert_eq!(scen("version 1\n0 m 4 4 1 1 2 -2 1.4 0\n"), 2);
         assert_eq!(scen("0 m 4 4 1 1 2 -2 1.4\n"), 1);
+        assert_eq!(scen("version 1\n0 m 5 4 1 1 2 2 1.4\n"), 2);
+        assert_eq!(scen("version 1\n0 m 4 4 1 1 4 2 1.4\n"), 2);
+        assert_eq!(
+            parse_scenarios("version 1\n0 m 4 4 1 1 2 2 1.41421\n", &grid).map(|s| s.len()),
+            Ok(1)
+        );
     }
 }

@@ -21,15 +21,17 @@ impl CostGrid {
     /// A grid from the row-major penalties of a `width`-column grid.
     pub fn new(width: usize, height: usize, penalties: impl Iterator<Item = f32>) -> Self {
         let stride = width + 2;
-        let mut penalty = vec![FORBIDDEN; stride * (height + 2)];
-        for (i, p) in penalties.enumerate() {
-            penalty[(i / width + 1) * stride + i % width + 1] = p;
-        }
-        Self {
+        let penalty = vec![FORBIDDEN; stride * (height + 2)];
+        let mut grid = Self {
             width,
             stride,
             penalty,
+        };
+        for (i, p) in penalties.enumerate() {
+            let padded = grid.pad(i);
+            grid.penalty[padded] = p;
         }
+        grid
     }
 
     /// The padded index of an unpadded one.
@@ -388,8 +390,8 @@ fn fill_lines(grid: &CostGrid, jump_points: &[usize]) -> Vec<usize> {
 /// The open list: a monotone radix heap (Ahuja et al.) on f rounded to f32, whose bit
 /// patterns order like the non-negative numbers they encode. Amortised constant time per
 /// operation where a binary heap pays log n; equal keys come out last in, first out, which
-/// favours the deepest node on a plateau of equal f. Rounding f to 24 bits reorders keys only
-/// within 6e-8 of each other.
+/// favours the deepest node on a plateau of equal f. Rounding f to 24 bits reorders only keys
+/// within a relative 6e-8 of each other.
 #[derive(Debug, Clone)]
 struct RadixHeap {
     last: u32,

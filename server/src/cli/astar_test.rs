@@ -2,8 +2,8 @@
 //! the timing table of the BotLab report (Table IX).
 
 use crate::files::{read_map, read_text};
-use crate::stats::Summary;
 use anyhow::{bail, Context, Result};
+use robot_core::eval::Summary;
 use robot_core::planning::course_suite::{self, COURSE_ROBOT_RADIUS_M};
 use robot_core::planning::{Planner, PlannerConfig};
 use serde::Serialize;

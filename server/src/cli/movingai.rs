@@ -1,9 +1,9 @@
 //! `botlab movingai MAP SCEN`: optimal-length check and timing on a Moving AI benchmark.
 
 use crate::files::read_text;
-use crate::stats::Summary;
-use anyhow::{Context, Result};
-use robot_core::planning::{movingai, Planner, PlannerConfig};
+use anyhow::{bail, Context, Result};
+use robot_core::eval::Summary;
+use robot_core::planning::{movingai, Planner};
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
@@ -15,49 +15,47 @@ const TOLERANCE: f64 = 1e-4;
 struct Report {
     map: String,
     scenarios: usize,
+    /// Scenarios whose length is off by more than the tolerance, or that found no path.
     mismatches: usize,
+    /// Scenarios that found no path.
+    failures: usize,
+    /// Over the scenarios that found a path.
     max_rel_error: f64,
     mean_us: f64,
     median_us: f64,
     max_us: f64,
 }
 
-/// The benchmark's rules: exact shortest paths, no corner cutting, a point robot.
-pub fn movingai_config() -> PlannerConfig {
-    PlannerConfig {
-        robot_radius_m: 0.0,
-        min_clearance_m: 0.0,
-        obstacle_penalty: false,
-        allow_corner_cutting: false,
-        ..PlannerConfig::default()
-    }
-}
-
 /// Runs the scenarios and prints the summary; `Ok(false)` on a mismatch.
 pub fn run(map: &Path, scen: &Path, json: bool) -> Result<bool> {
     let grid = movingai::parse_map(&read_text(map)?)
         .with_context(|| format!("{}: invalid Moving AI map", map.display()))?;
-    let scenarios = movingai::parse_scenarios(&read_text(scen)?)
+    let scenarios = movingai::parse_scenarios(&read_text(scen)?, &grid)
         .with_context(|| format!("{}: invalid scenario file", scen.display()))?;
-    let mut planner = Planner::new(&grid, movingai_config())?;
+    if scenarios.is_empty() {
+        bail!("{}: no scenarios", scen.display());
+    }
+    let mut planner = Planner::new(&grid, movingai::benchmark_config())?;
     let mut times_us = Vec::with_capacity(scenarios.len());
-    let (mut mismatches, mut max_rel_error) = (0, 0.0f64);
+    let (mut mismatches, mut failures, mut max_rel_error) = (0, 0, 0.0f64);
     for (i, s) in scenarios.iter().enumerate() {
         let (start, goal) = (s.start_point(&grid), s.goal_point(&grid));
         let started = Instant::now();
         let result = planner.plan(start, goal);
         times_us.push(started.elapsed().as_secs_f64() * 1e6);
-        let rel_error = match result {
-            Ok(path) => (path.grid_length_m - s.optimal_length).abs() / s.optimal_length.max(1.0),
-            Err(e) => {
-                eprintln!("scenario {}: {e}", i + 1);
-                f64::INFINITY
+        match result {
+            Ok(path) => {
+                let rel_error =
+                    (path.grid_length_m - s.optimal_length).abs() / s.optimal_length.max(1.0);
+                mismatches += usize::from(rel_error > TOLERANCE);
+                max_rel_error = max_rel_error.max(rel_error);
             }
-        };
-        if rel_error > TOLERANCE {
-            mismatches += 1;
+            Err(e) => {
+                eprintln!("scenario {} of {}: {e}", i + 1, scen.display());
+                mismatches += 1;
+                failures += 1;
+            }
         }
-        max_rel_error = max_rel_error.max(rel_error);
     }
     let times = Summary::of(&times_us);
     let report = Report {
@@ -66,6 +64,7 @@ pub fn run(map: &Path, scen: &Path, json: bool) -> Result<bool> {
             .map_or_else(String::new, |s| s.to_string_lossy().into_owned()),
         scenarios: scenarios.len(),
         mismatches,
+        failures,
         max_rel_error,
         mean_us: times.map_or(0.0, |t| t.mean),
         median_us: times.map_or(0.0, |t| t.median),

@@ -1,4 +1,4 @@
-//! Summary statistics of timing samples.
+//! Summary statistics of a sample (timings, errors).
 
 use serde::Serialize;
 

@@ -1,0 +1,12 @@
+//! Monte Carlo localization: the odometry action model, the lidar sensor models and the
+//! particle filter.
+
+pub mod action_model;
+pub mod particle_filter;
+pub mod sensor_model;
+
+pub use action_model::{MotionModel, OdometryModel, OdometryModelConfig};
+pub use particle_filter::{Particle, ParticleFilter, ParticleFilterConfig};
+pub use sensor_model::{
+    EndpointModel, LikelihoodField, PreparedScan, SensorModel, SensorModelConfig, SensorModelKind,
+};

@@ -1,0 +1,397 @@
+//! Sensor models: how well a pose explains a lidar scan on a map. The likelihood field scores
+//! each beam end point by its distance to the nearest obstacle (a Gaussian mixed with a uniform
+//! term); the course's endpoint model scores the log-odds found at and around the end point.
+
+use crate::geometry::{Point2, Pose2};
+use crate::grid::{is_occupied, OccupancyGrid};
+use crate::planning::ObstacleDistanceGrid;
+use crate::scan::LidarScan;
+use serde::{Deserialize, Serialize};
+
+/// A beam ready for scoring, in the robot frame at the scan's reference time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ray {
+    /// Where the beam left the sensor (not the robot origin when the robot moved during the
+    /// scan).
+    pub origin: Point2,
+    /// Where it hit.
+    pub end: Point2,
+}
+
+/// The returns of a scan, every `stride`-th beam, with the motion during the scan removed:
+/// each beam is brought from the odometry pose at its own time to the pose at the reference
+/// time, so a particle only needs one transform per beam.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PreparedScan {
+    /// The reference time the rays are expressed at, µs.
+    pub time_us: i64,
+    /// The rays.
+    pub rays: Vec<Ray>,
+}
+
+impl PreparedScan {
+    /// Prepares `scan` for scoring at `time_us`, with `odometry_at` giving the odometry pose at
+    /// any time (beams whose time it cannot answer use the reference pose).
+    pub fn new(
+        scan: &LidarScan,
+        time_us: i64,
+        odometry_at: impl Fn(i64) -> Option<Pose2>,
+        stride: usize,
+        max_range_m: f32,
+    ) -> Self {
+        let reference = odometry_at(time_us);
+        let rays = scan
+            .beams
+            .iter()
+            .step_by(stride.max(1))
+            .filter(|b| scan.is_return(b) && b.range_m <= max_range_m)
+            .map(|beam| {
+                let motion = match (reference, odometry_at(beam.time_us)) {
+                    (Some(r), Some(b)) => r.between(b),
+                    _ => Pose2::default(),
+                };
+                let (range, angle) = (f64::from(beam.range_m), f64::from(beam.angle_rad));
+                Ray {
+                    origin: motion.position(),
+                    end: motion
+                        .transform_point(Point2::new(range * angle.cos(), range * angle.sin())),
+                }
+            })
+            .collect();
+        Self { time_us, rays }
+    }
+}
+
+/// Scores poses against a scan.
+pub trait SensorModel: Sync {
+    /// The log-likelihood of `scan` seen from `pose` (up to a constant shared by all poses).
+    fn log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64;
+}
+
+/// Which sensor model to use, and its parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorModelConfig {
+    /// The model.
+    pub kind: SensorModelKind,
+    /// Score every `beam_stride`-th beam.
+    pub beam_stride: usize,
+    /// Beams longer than this are not scored, metres.
+    pub max_range_m: f32,
+    /// σ of the Gaussian on the end point's distance to the nearest obstacle, metres.
+    pub sigma_hit_m: f64,
+    /// Weight of the Gaussian term.
+    pub z_hit: f64,
+    /// Weight of the uniform term (unexplained readings, moving people, glass).
+    pub z_rand: f64,
+    /// Multiplies each beam's log-likelihood: below 1 it accounts for beams not being
+    /// independent and keeps the particle weights from collapsing onto one particle.
+    pub beam_weight: f64,
+}
+
+/// The closed set of sensor models.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensorModelKind {
+    /// Likelihood field on the obstacle distance grid.
+    #[default]
+    LikelihoodField,
+    /// The course's endpoint scoring on the log-odds.
+    Endpoint,
+}
+
+impl Default for SensorModelConfig {
+    fn default() -> Self {
+        Self {
+            kind: SensorModelKind::LikelihoodField,
+            beam_stride: 2,
+            max_range_m: 10.0,
+            sigma_hit_m: 0.05,
+            z_hit: 0.9,
+            z_rand: 0.1,
+            beam_weight: 0.2,
+        }
+    }
+}
+
+/// The likelihood field: a table of per-cell log-likelihoods of a beam ending there.
+#[derive(Debug, Clone)]
+pub struct LikelihoodField {
+    origin: Point2,
+    resolution_m: f64,
+    width: usize,
+    height: usize,
+    log_p: Vec<f32>,
+    /// The log-likelihood of an end point off the map.
+    outside: f32,
+    config: SensorModelConfig,
+}
+
+impl LikelihoodField {
+    /// The field of a whole map.
+    pub fn new(grid: &OccupancyGrid, config: SensorModelConfig) -> Self {
+        let outside = (config.z_rand.ln() * config.beam_weight) as f32;
+        let mut field = Self {
+            origin: grid.origin(),
+            resolution_m: grid.resolution_m(),
+            width: grid.width(),
+            height: grid.height(),
+            log_p: vec![outside; grid.cells().len()],
+            outside,
+            config,
+        };
+        field.fill(
+            &ObstacleDistanceGrid::exact(grid),
+            0,
+            0,
+            grid.width(),
+            grid.height(),
+        );
+        field
+    }
+
+    /// Recomputes the field within `radius_m` of `center` after the map changed there. The
+    /// distance transform runs on the window plus a margin, enough for every distance the
+    /// Gaussian can tell apart from the uniform floor.
+    pub fn refresh(&mut self, grid: &OccupancyGrid, center: Point2, radius_m: f64) {
+        let margin_m = 4.0 * self.config.sigma_hit_m + self.resolution_m;
+        let cell = grid.cell_of(center);
+        let reach = ((radius_m + margin_m) / self.resolution_m).ceil() as i64;
+        let pad = (margin_m / self.resolution_m).ceil() as i64;
+        let clamp_x = |x: i64| x.clamp(0, grid.width() as i64) as usize;
+        let clamp_y = |y: i64| y.clamp(0, grid.height() as i64) as usize;
+        let (x0, x1) = (clamp_x(cell.x - reach), clamp_x(cell.x + reach + 1));
+        let (y0, y1) = (clamp_y(cell.y - reach), clamp_y(cell.y + reach + 1));
+        if x0 >= x1 || y0 >= y1 {
+            return;
+        }
+        let (w, h) = (x1 - x0, y1 - y0);
+        let mut cells = Vec::with_capacity(w * h);
+        for row in grid.cells().chunks(grid.width()).skip(y0).take(h) {
+            cells.extend_from_slice(&row[x0..x1]);
+        }
+        let Ok(window) =
+            OccupancyGrid::from_cells(w, h, self.resolution_m, Point2::default(), cells)
+        else {
+            return;
+        };
+        let distances = ObstacleDistanceGrid::exact(&window);
+        // Keep only the inner part, whose distances the margin makes right.
+        let inner = |lo: usize, hi: usize, edge: usize| {
+            let lo_in = if lo == 0 {
+                0
+            } else {
+                (pad as usize).min(hi - lo)
+            };
+            let hi_in = if hi == edge {
+                hi - lo
+            } else {
+                (hi - lo).saturating_sub(pad as usize)
+            };
+            (lo_in, hi_in.max(lo_in))
+        };
+        let (ix0, ix1) = inner(x0, x1, grid.width());
+        let (iy0, iy1) = inner(y0, y1, grid.height());
+        for wy in iy0..iy1 {
+            for wx in ix0..ix1 {
+                let d = distances.at_index(wy * w + wx);
+                self.log_p[(y0 + wy) * self.width + x0 + wx] = self.cell_log_p(d);
+            }
+        }
+    }
+
+    fn fill(&mut self, distances: &ObstacleDistanceGrid, x0: usize, y0: usize, w: usize, h: usize) {
+        for y in 0..h {
+            for x in 0..w {
+                let d = distances.at_index(y * w + x);
+                self.log_p[(y0 + y) * self.width + x0 + x] = self.cell_log_p(d);
+            }
+        }
+    }
+
+    /// Beyond 4σ the Gaussian is cut to zero, so a window refresh with a 4σ margin is exact.
+    fn cell_log_p(&self, distance_m: f64) -> f32 {
+        let c = &self.config;
+        let z = distance_m / c.sigma_hit_m;
+        let gaussian = if z > 4.0 { 0.0 } else { (-0.5 * z * z).exp() };
+        ((c.z_hit * gaussian + c.z_rand).ln() * c.beam_weight) as f32
+    }
+
+    fn lookup(&self, p: Point2) -> f32 {
+        let x = ((p.x - self.origin.x) / self.resolution_m).floor();
+        let y = ((p.y - self.origin.y) / self.resolution_m).floor();
+        if x < 0.0 || y < 0.0 || x >= self.width as f64 || y >= self.height as f64 {
+            return self.outside;
+        }
+        self.log_p[y as usize * self.width + x as usize]
+    }
+}
+
+impl SensorModel for LikelihoodField {
+    fn log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64 {
+        let (s, c) = pose.theta.sin_cos();
+        let mut total = 0.0f32;
+        for ray in &scan.rays {
+            let end = Point2::new(
+                pose.x + c * ray.end.x - s * ray.end.y,
+                pose.y + s * ray.end.x + c * ray.end.y,
+            );
+            total += self.lookup(end);
+        }
+        f64::from(total)
+    }
+}
+
+/// The course's endpoint model: a beam scores the log-odds of its end cell when occupied,
+/// else half the log-odds of an occupied cell just before or after it along the beam.
+#[derive(Debug, Clone)]
+pub struct EndpointModel<'a> {
+    grid: &'a OccupancyGrid,
+    beam_weight: f64,
+}
+
+impl<'a> EndpointModel<'a> {
+    /// The model on a map.
+    pub fn new(grid: &'a OccupancyGrid, config: &SensorModelConfig) -> Self {
+        Self {
+            grid,
+            beam_weight: config.beam_weight,
+        }
+    }
+}
+
+impl SensorModel for EndpointModel<'_> {
+    fn log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64 {
+        let mut score = 0.0;
+        let step_m = self.grid.resolution_m();
+        for ray in &scan.rays {
+            let (origin, end) = (
+                pose.transform_point(ray.origin),
+                pose.transform_point(ray.end),
+            );
+            let length = origin.distance_to(end).max(1e-9);
+            let (ux, uy) = ((end.x - origin.x) / length, (end.y - origin.y) / length);
+            let odds_at = |k: f64| {
+                self.grid
+                    .get(self.grid.cell_of(Point2::new(
+                        end.x + k * step_m * ux,
+                        end.y + k * step_m * uy,
+                    )))
+                    .filter(|&v| is_occupied(v))
+                    .map_or(0.0, f64::from)
+            };
+            let here = odds_at(0.0);
+            score += if here > 0.0 {
+                here
+            } else {
+                0.5 * odds_at(-1.0).max(odds_at(1.0))
+            };
+        }
+        // The course weights particles by the score itself; in log space that is its log.
+        (1.0 + score).ln() * self.beam_weight * scan.rays.len().max(1) as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::Cell;
+    use crate::scan::Beam;
+
+    /// A 4 m × 4 m room at 5 cm with walls on all sides.
+    pub(crate) fn room() -> OccupancyGrid {
+        let mut g = OccupancyGrid::new(80, 80, 0.05, Point2::new(-2.0, -2.0)).expect("grid");
+        for i in 0..80 {
+            for c in [
+                Cell::new(i, 0),
+                Cell::new(i, 79),
+                Cell::new(0, i),
+                Cell::new(79, i),
+            ] {
+                g.set(c, 100);
+            }
+        }
+        g
+    }
+
+    fn scan_from(grid: &OccupancyGrid, pose: Pose2, beams: usize) -> LidarScan {
+        // Ray-march the room to synthesise exact ranges.
+        let beams = (0..beams)
+            .map(|i| {
+                let angle = i as f64 * std::f64::consts::TAU / beams as f64;
+                let mut r = 0.0;
+                while r < 8.0 {
+                    let p = Point2::new(
+                        pose.x + r * (pose.theta + angle).cos(),
+                        pose.y + r * (pose.theta + angle).sin(),
+                    );
+                    if grid.get(grid.cell_of(p)).is_none_or(is_occupied) {
+                        break;
+                    }
+                    r += 0.005;
+                }
+                Beam {
+                    range_m: r as f32,
+                    angle_rad: angle as f32,
+                    time_us: 0,
+                }
+            })
+            .collect();
+        LidarScan {
+            time_us: 0,
+            beams,
+            max_range_m: 10.0,
+        }
+    }
+
+    #[test]
+    fn true_pose_scores_best_in_both_models() {
+        let grid = room();
+        let truth = Pose2::new(0.3, -0.4, 0.2);
+        let scan = scan_from(&grid, truth, 90);
+        let prepared = PreparedScan::new(&scan, 0, |_| Some(Pose2::default()), 1, 10.0);
+        let field = LikelihoodField::new(&grid, SensorModelConfig::default());
+        let endpoint = EndpointModel::new(&grid, &SensorModelConfig::default());
+        for model in [&field as &dyn SensorModel, &endpoint] {
+            let best = model.log_likelihood(truth, &prepared);
+            for off in [
+                Pose2::new(0.4, -0.4, 0.2),
+                Pose2::new(0.3, -0.2, 0.2),
+                Pose2::new(0.3, -0.4, 0.4),
+            ] {
+                assert!(best > model.log_likelihood(off, &prepared), "{off:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn refreshed_window_equals_a_full_recompute() {
+        let mut grid = room();
+        let config = SensorModelConfig::default();
+        let mut field = LikelihoodField::new(&grid, config.clone());
+        for x in 30..50 {
+            grid.set(Cell::new(x, 40), 100);
+        }
+        field.refresh(&grid, Point2::new(0.0, 0.0), 0.8);
+        let full = LikelihoodField::new(&grid, config);
+        assert_eq!(field.log_p, full.log_p);
+    }
+
+    #[test]
+    fn moving_scan_is_deskewed_by_odometry() {
+        let scan = LidarScan {
+            time_us: 100,
+            beams: vec![Beam {
+                range_m: 1.0,
+                angle_rad: 0.0,
+                time_us: 0,
+            }],
+            max_range_m: 10.0,
+        };
+        // The robot drove 0.5 m forward between the beam (t = 0) and the reference (t = 100).
+        let odometry = |t: i64| Some(Pose2::new(t as f64 * 0.005, 0.0, 0.0));
+        let prepared = PreparedScan::new(&scan, 100, odometry, 1, 10.0);
+        let ray = prepared.rays[0];
+        assert!((ray.origin.x + 0.5).abs() < 1e-12 && (ray.end.x - 0.5).abs() < 1e-12);
+    }
+}
