@@ -12,3 +12,4 @@ pub mod logs;
 pub mod mapping;
 pub mod planning;
 pub mod scan;
+pub mod slam;

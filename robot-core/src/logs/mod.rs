@@ -1,2 +1,360 @@
 //! Readers of robot logs: LCM event logs of the course's robots and CARMEN logs of the SLAM
 //! benchmark.
+
+pub mod carmen;
+pub mod lcm;
+
+use crate::geometry::{wrap_angle, Pose2};
+use crate::scan::{Beam, LidarScan, StampedPose};
+use lcm::{ChannelCount, EventReader, LcmError, LcmMessage, LidarMsg, PoseXytMsg};
+use std::borrow::Cow;
+use std::io::Read;
+use thiserror::Error;
+
+/// What a log holds, whatever its format.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RobotLog {
+    /// Lidar scans, sorted by time.
+    pub scans: Vec<LidarScan>,
+    /// Dead-reckoning poses, sorted by time.
+    pub odometry: Vec<StampedPose>,
+    /// Ground-truth poses (simulator logs), sorted by time; empty when the log has none.
+    pub truth: Vec<StampedPose>,
+    /// Things worth knowing that did not stop the reading (a truncated last event, …).
+    pub warnings: Vec<String>,
+}
+
+/// Why a log could not be read.
+#[derive(Debug, Error)]
+pub enum LogError {
+    /// The bytes start like gzip but do not decompress.
+    #[error("corrupt gzip data: {0}")]
+    Gzip(#[source] std::io::Error),
+    /// The LCM event stream is corrupt.
+    #[error(transparent)]
+    Lcm(#[from] LcmError),
+    /// A message on a channel read could not be decoded.
+    #[error("event {number} at byte {offset} on channel {channel}: {source}")]
+    Message {
+        /// The channel.
+        channel: String,
+        /// The event's number.
+        number: i64,
+        /// The event's byte offset.
+        offset: usize,
+        /// What is wrong with the message.
+        source: LcmError,
+    },
+    /// A channel asked for has no events.
+    #[error("channel {channel} not in log; channels: {}", list_channels(.available))]
+    MissingChannel {
+        /// The channel asked for.
+        channel: String,
+        /// The channels the log has.
+        available: Vec<ChannelCount>,
+    },
+    /// A CARMEN line could not be read.
+    #[error(transparent)]
+    Carmen(#[from] carmen::CarmenError),
+}
+
+fn list_channels(channels: &[ChannelCount]) -> String {
+    if channels.is_empty() {
+        return "none".into();
+    }
+    let names: Vec<String> = channels
+        .iter()
+        .map(|c| format!("{} ({})", c.name, c.count))
+        .collect();
+    names.join(", ")
+}
+
+/// The bytes, decompressed when they start with the gzip magic `1f 8b` (all members of a
+/// multi-member file); borrowed otherwise.
+pub fn decompress_if_gzip(bytes: &[u8]) -> Result<Cow<'_, [u8]>, LogError> {
+    if !bytes.starts_with(&[0x1f, 0x8b]) {
+        return Ok(Cow::Borrowed(bytes));
+    }
+    let mut out = Vec::new();
+    flate2::read::MultiGzDecoder::new(bytes)
+        .read_to_end(&mut out)
+        .map_err(LogError::Gzip)?;
+    Ok(Cow::Owned(out))
+}
+
+/// Which LCM channels hold what, and how to read the lidar.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LcmChannels {
+    /// `lidar_t` (or `rplidar_laser_t`) scans.
+    pub lidar: String,
+    /// Dead-reckoning poses, `pose_xyt_t` layout (2018 `odometry_t`).
+    pub odometry: String,
+    /// Ground-truth poses, `pose_xyt_t`; a log without them only warns.
+    pub truth: Option<String>,
+    /// The lidar's thetas grow clockwise (the Sweep and the RPLIDAR do): beam angle = −theta.
+    pub lidar_clockwise: bool,
+    /// Range at and beyond which a reading is no return, metres (`lidar_t` has no such field).
+    pub max_range_m: f32,
+}
+
+impl Default for LcmChannels {
+    /// The 2018 course logs: Scanse Sweep on `LIDAR` (thetas clockwise, checked against the
+    /// staff maps; 40 m is the Sweep's rated range), `ODOMETRY`, simulator truth `TRUE_POSE`.
+    fn default() -> Self {
+        Self {
+            lidar: "LIDAR".into(),
+            odometry: "ODOMETRY".into(),
+            truth: Some("TRUE_POSE".into()),
+            lidar_clockwise: true,
+            max_range_m: 40.0,
+        }
+    }
+}
+
+fn decode<T: LcmMessage>(event: &lcm::Event<'_>) -> Result<T, LogError> {
+    T::decode(event.data).map_err(|source| LogError::Message {
+        channel: event.channel.to_owned(),
+        number: event.number,
+        offset: event.offset,
+        source,
+    })
+}
+
+fn stamped(msg: &PoseXytMsg) -> StampedPose {
+    StampedPose {
+        time_us: msg.utime,
+        pose: Pose2::new(f64::from(msg.x), f64::from(msg.y), f64::from(msg.theta)),
+    }
+}
+
+/// The scan of a lidar message: beam i has range `ranges[i]`, time `times[i]` and angle
+/// `thetas[i]` (negated when clockwise, wrapped into (−π, π]); the scan's time is `utime`.
+pub fn lidar_scan(msg: &LidarMsg, clockwise: bool, max_range_m: f32) -> LidarScan {
+    let sign = if clockwise { -1.0 } else { 1.0 };
+    let beams = msg
+        .ranges
+        .iter()
+        .zip(&msg.thetas)
+        .zip(&msg.times)
+        .map(|((&range_m, &theta), &time_us)| Beam {
+            range_m,
+            angle_rad: wrap_angle(sign * f64::from(theta)) as f32,
+            time_us,
+        })
+        .collect();
+    LidarScan {
+        time_us: msg.utime,
+        beams,
+        max_range_m,
+    }
+}
+
+/// Reads an LCM log: scans from `channels.lidar`, odometry and truth poses; each sorted by
+/// message time (`utime`), poses repeated exactly dropped (with a warning). A lidar or odometry channel with no events is an error listing the
+/// channels the log has.
+pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogError> {
+    let mut log = RobotLog::default();
+    let mut counts: Vec<ChannelCount> = Vec::new();
+    let mut reader = EventReader::new(bytes);
+    for event in reader.by_ref() {
+        let event = event?;
+        lcm::tally(&mut counts, &event);
+        let channel = event.channel;
+        if channel == channels.lidar {
+            let msg: LidarMsg = decode(&event)?;
+            log.scans.push(lidar_scan(
+                &msg,
+                channels.lidar_clockwise,
+                channels.max_range_m,
+            ));
+        } else if channel == channels.odometry {
+            log.odometry.push(stamped(&decode(&event)?));
+        } else if Some(channel) == channels.truth.as_deref() {
+            log.truth.push(stamped(&decode(&event)?));
+        }
+    }
+    if let Some(offset) = reader.truncated_tail() {
+        log.warnings.push(format!(
+            "last event (at byte {offset} of {}) is truncated; skipped",
+            bytes.len()
+        ));
+    }
+    for (name, found) in [
+        (&channels.lidar, !log.scans.is_empty()),
+        (&channels.odometry, !log.odometry.is_empty()),
+    ] {
+        if !found {
+            return Err(LogError::MissingChannel {
+                channel: name.clone(),
+                available: counts,
+            });
+        }
+    }
+    if let Some(truth) = &channels.truth {
+        if log.truth.is_empty() {
+            log.warnings.push(format!(
+                "no truth: channel {truth} not in log; channels: {}",
+                list_channels(&counts)
+            ));
+        }
+    }
+    for (what, unsorted) in [
+        (
+            "scans",
+            log.scans.windows(2).any(|w| w[1].time_us < w[0].time_us),
+        ),
+        (
+            "odometry",
+            log.odometry.windows(2).any(|w| w[1].time_us < w[0].time_us),
+        ),
+        (
+            "truth",
+            log.truth.windows(2).any(|w| w[1].time_us < w[0].time_us),
+        ),
+    ] {
+        if unsorted {
+            log.warnings
+                .push(format!("{what} not in time order; sorted"));
+        }
+    }
+    log.scans.sort_by_key(|s| s.time_us);
+    for (what, poses) in [("odometry", &mut log.odometry), ("truth", &mut log.truth)] {
+        poses.sort_by_key(|p| p.time_us);
+        let before = poses.len();
+        // The 2018 simulator logs publish every odometry message twice.
+        poses.dedup();
+        let dropped = before - poses.len();
+        if dropped > 0 {
+            log.warnings.push(format!(
+                "dropped {dropped} {what} messages repeating the one before (same time and pose)"
+            ));
+        }
+    }
+    Ok(log)
+}
+
+/// Reads a CARMEN log (ASCII text).
+pub fn read_carmen(bytes: &[u8]) -> Result<RobotLog, LogError> {
+    Ok(carmen::robot_log(carmen::text(bytes)?)?)
+}
+
+/// Reads a log of either format, gzipped or not: LCM when it starts with the LCM sync word,
+/// CARMEN text otherwise.
+pub fn read_log(bytes: &[u8], lcm_channels: &LcmChannels) -> Result<RobotLog, LogError> {
+    let bytes = decompress_if_gzip(bytes)?;
+    if bytes.starts_with(&lcm::SYNC.to_be_bytes()) {
+        read_lcm(&bytes, lcm_channels)
+    } else {
+        read_carmen(&bytes)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::lcm::tests::{event, lidar_data, pose_data};
+    use super::*;
+    use std::io::Write;
+
+    fn small_log() -> Vec<u8> {
+        let mut log = event(0, 1, "ODOMETRY", &pose_data(20, 1.0, 0.0, 0.0));
+        log.extend(event(1, 2, "ODOMETRY", &pose_data(10, 0.0, 0.0, 0.0)));
+        log.extend(event(
+            2,
+            3,
+            "LIDAR",
+            &lidar_data(15, &[(1.0, 0.5, 15), (2.0, 4.0, 16)]),
+        ));
+        log.extend(event(3, 4, "TRUE_POSE", &pose_data(12, 0.0, 1.0, 0.0)));
+        log
+    }
+
+    #[test]
+    fn reads_an_lcm_log() {
+        let log = read_lcm(&small_log(), &LcmChannels::default()).expect("log");
+        assert_eq!(log.scans.len(), 1);
+        let beams = &log.scans[0].beams;
+        assert_eq!((beams[0].angle_rad, beams[0].time_us), (-0.5, 15));
+        // −4 wrapped into (−π, π].
+        assert!((f64::from(beams[1].angle_rad) - (std::f64::consts::TAU - 4.0)).abs() < 1e-6);
+        assert_eq!(log.scans[0].max_range_m, 40.0);
+        let times: Vec<i64> = log.odometry.iter().map(|p| p.time_us).collect();
+        assert_eq!(times, [10, 20]);
+        assert_eq!(log.truth.len(), 1);
+        assert_eq!(log.warnings, ["odometry not in time order; sorted"]);
+
+        let ccw = LcmChannels {
+            lidar_clockwise: false,
+            ..LcmChannels::default()
+        };
+        let log = read_lcm(&small_log(), &ccw).expect("log");
+        assert_eq!(log.scans[0].beams[0].angle_rad, 0.5);
+    }
+
+    #[test]
+    fn a_missing_channel_lists_the_ones_present() {
+        let channels = LcmChannels {
+            lidar: "SCAN".into(),
+            ..LcmChannels::default()
+        };
+        let err = read_lcm(&small_log(), &channels).expect_err("no SCAN");
+        assert_eq!(
+            err.to_string(),
+            "channel SCAN not in log; channels: ODOMETRY (2), LIDAR (1), TRUE_POSE (1)"
+        );
+        let channels = LcmChannels {
+            truth: Some("GROUND_TRUTH".into()),
+            ..LcmChannels::default()
+        };
+        let log = read_lcm(&small_log(), &channels).expect("truth is optional");
+        assert!(log.warnings.iter().any(|w| w.contains("GROUND_TRUTH")));
+    }
+
+    #[test]
+    fn a_bad_message_names_its_event() {
+        let mut log = small_log();
+        log.extend(event(4, 5, "LIDAR", &pose_data(1, 0.0, 0.0, 0.0)));
+        let err = read_lcm(&log, &LcmChannels::default()).expect_err("wrong type");
+        assert!(matches!(
+            &err,
+            LogError::Message { channel, number: 4, source: LcmError::Fingerprint { .. }, .. }
+                if channel == "LIDAR"
+        ));
+    }
+
+    #[test]
+    fn a_truncated_tail_is_a_warning() {
+        let mut log = small_log();
+        let whole = log.len();
+        log.extend_from_slice(&event(4, 5, "LIDAR", &[1, 2, 3])[..30]);
+        let read = read_lcm(&log, &LcmChannels::default()).expect("log");
+        assert_eq!(read.scans.len(), 1);
+        assert!(
+            read.warnings
+                .iter()
+                .any(|w| w.contains(&format!("byte {whole}"))),
+            "{:?}",
+            read.warnings
+        );
+    }
+
+    #[test]
+    fn read_log_sniffs_the_format_through_gzip() {
+        let carmen = b"ODOM 0 0 0 0 0 0 1.0 h 1\nFLASER 2 1 2 0 0 0 0 0 0 1.0 h 1\n";
+        for plain in [small_log(), carmen.to_vec()] {
+            let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+            gz.write_all(&plain).expect("in memory");
+            let gz = gz.finish().expect("in memory");
+            assert!(matches!(decompress_if_gzip(&plain), Ok(Cow::Borrowed(_))));
+            assert_eq!(decompress_if_gzip(&gz).expect("gzip").as_ref(), plain);
+            let a = read_log(&plain, &LcmChannels::default()).expect("plain");
+            let b = read_log(&gz, &LcmChannels::default()).expect("gzip");
+            assert_eq!(a, b);
+            assert_eq!(a.scans.len(), 1);
+        }
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+        gz.write_all(carmen).expect("in memory");
+        let mut gz = gz.finish().expect("in memory");
+        gz.truncate(gz.len() - 6);
+        assert!(matches!(decompress_if_gzip(&gz), Err(LogError::Gzip(_))));
+    }
+}

@@ -1,0 +1,345 @@
+//! SLAM in the course's four modes: mapping-only (poses from ground truth), action-only
+//! (poses from the action model alone), localization-only (on a given map), and full SLAM (the
+//! first scan builds the map; then each scan is localized against the map and added to it).
+
+use crate::geometry::Pose2;
+use crate::grid::OccupancyGrid;
+use crate::localization::{
+    EndpointModel, LikelihoodField, OdometryModel, OdometryModelConfig, Particle, ParticleFilter,
+    ParticleFilterConfig, PreparedScan, SensorModelConfig, SensorModelKind,
+};
+use crate::mapping::{Mapper, MapperConfig};
+use crate::scan::{pose_at, LidarScan, StampedPose};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// The closed set of SLAM modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SlamMode {
+    /// Build a map from ground-truth poses.
+    MappingOnly,
+    /// Poses from odometry through the action model, no sensor update; builds a map.
+    ActionOnly,
+    /// Localize on a fixed, given map.
+    LocalizationOnly,
+    /// Localize on the map built so far, then add the scan to it.
+    #[default]
+    Full,
+}
+
+impl SlamMode {
+    /// The mode's name on the command line and in the API.
+    pub fn name(self) -> &'static str {
+        match self {
+            SlamMode::MappingOnly => "mapping-only",
+            SlamMode::ActionOnly => "action-only",
+            SlamMode::LocalizationOnly => "localization-only",
+            SlamMode::Full => "full",
+        }
+    }
+
+    fn updates_map(self) -> bool {
+        self != SlamMode::LocalizationOnly
+    }
+}
+
+/// Parameters of SLAM: those of its parts.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SlamConfig {
+    /// The log-odds mapper.
+    pub mapper: MapperConfig,
+    /// The sensor model.
+    pub sensor: SensorModelConfig,
+    /// The action model.
+    pub motion: OdometryModelConfig,
+    /// The particle filter.
+    pub filter: ParticleFilterConfig,
+}
+
+/// Why a scan could not be processed. The scan is skipped; SLAM carries on with the next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum SlamError {
+    /// No odometry covers the scan's time.
+    #[error("no odometry at t = {0} µs")]
+    NoOdometry(i64),
+    /// Mapping-only mode needs a ground-truth pose at the scan's time.
+    #[error("no ground-truth pose at t = {0} µs")]
+    NoTruth(i64),
+}
+
+/// The SLAM state: map, particles, and the last estimate.
+#[derive(Debug, Clone)]
+pub struct Slam {
+    mode: SlamMode,
+    config: SlamConfig,
+    map: OccupancyGrid,
+    field: Option<LikelihoodField>,
+    filter: ParticleFilter,
+    mapper: Mapper,
+    motion: OdometryModel,
+    initial_pose: Pose2,
+    /// The last estimate and the odometry pose at its time.
+    last: Option<(StampedPose, Pose2)>,
+}
+
+impl Slam {
+    /// SLAM on `map` (the given map in localization-only mode, else an empty grid of the area
+    /// to map), starting at `initial_pose`.
+    pub fn new(
+        mode: SlamMode,
+        config: SlamConfig,
+        map: OccupancyGrid,
+        initial_pose: Pose2,
+    ) -> Self {
+        let mut filter = ParticleFilter::new(config.filter.clone());
+        filter.initialize_at(initial_pose);
+        let field = (config.sensor.kind == SensorModelKind::LikelihoodField
+            && matches!(mode, SlamMode::LocalizationOnly | SlamMode::Full))
+        .then(|| LikelihoodField::new(&map, config.sensor.clone()));
+        Self {
+            mode,
+            mapper: Mapper::new(config.mapper.clone()),
+            motion: OdometryModel::new(config.motion.clone()),
+            config,
+            map,
+            field,
+            filter,
+            initial_pose,
+            last: None,
+        }
+    }
+
+    /// The mode.
+    pub fn mode(&self) -> SlamMode {
+        self.mode
+    }
+
+    /// The map.
+    pub fn map(&self) -> &OccupancyGrid {
+        &self.map
+    }
+
+    /// The particles.
+    pub fn particles(&self) -> &[Particle] {
+        self.filter.particles()
+    }
+
+    /// The effective sample size of the particles.
+    pub fn n_eff(&self) -> f64 {
+        self.filter.n_eff()
+    }
+
+    /// Starts global localization over the free space of the current map.
+    pub fn localize_globally(&mut self) {
+        self.filter.initialize_global(&self.map);
+    }
+
+    /// Processes one scan. `odometry` is the time-sorted odometry trajectory (it must cover the
+    /// scan), `truth` the ground truth (needed in mapping-only mode). Returns the pose estimate
+    /// at the scan's last beam.
+    pub fn process(
+        &mut self,
+        scan: &LidarScan,
+        odometry: &[StampedPose],
+        truth: Option<&[StampedPose]>,
+    ) -> Result<StampedPose, SlamError> {
+        let time_us = scan.time_span_us().1;
+        let odom = pose_at(odometry, time_us).ok_or(SlamError::NoOdometry(time_us))?;
+        let truth_now = truth.and_then(|t| pose_at(t, time_us));
+        if self.mode == SlamMode::MappingOnly && truth_now.is_none() {
+            return Err(SlamError::NoTruth(time_us));
+        }
+        let pose = match (self.last, self.mode) {
+            (_, SlamMode::MappingOnly) => truth_now.unwrap_or(self.initial_pose),
+            (None, _) => self.initial_pose,
+            (Some((_, last_odom)), SlamMode::ActionOnly) => {
+                self.filter.predict(last_odom, odom, &self.motion)
+            }
+            (Some((_, last_odom)), SlamMode::LocalizationOnly | SlamMode::Full) => {
+                let c = &self.config.sensor;
+                let prepared = PreparedScan::new(
+                    scan,
+                    time_us,
+                    |t| pose_at(odometry, t),
+                    c.beam_stride,
+                    c.max_range_m,
+                );
+                match &self.field {
+                    Some(field) => {
+                        self.filter
+                            .update(last_odom, odom, &prepared, &self.motion, field)
+                    }
+                    None => {
+                        let endpoint = EndpointModel::new(&self.map, c);
+                        self.filter
+                            .update(last_odom, odom, &prepared, &self.motion, &endpoint)
+                    }
+                }
+            }
+        };
+        let estimate = StampedPose { time_us, pose };
+        if self.mode.updates_map() {
+            let from = self.last.map_or(estimate, |(e, _)| e);
+            self.mapper.update(&mut self.map, scan, &from, &estimate);
+            if let Some(field) = &mut self.field {
+                let reach = f64::from(self.config.mapper.max_range_m)
+                    + from.pose.position().distance_to(pose.position());
+                field.refresh(&self.map, pose.position(), reach);
+            }
+        }
+        self.last = Some((estimate, odom));
+        Ok(estimate)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Point2;
+    use crate::grid::{is_occupied, Cell};
+    use crate::scan::Beam;
+
+    /// A 6 m × 4 m room with a pillar, at 5 cm.
+    fn world() -> OccupancyGrid {
+        let (w, h) = (120, 80);
+        let mut g = OccupancyGrid::new(w, h, 0.05, Point2::new(-3.0, -2.0)).expect("grid");
+        g.cells_mut().fill(-50);
+        for x in 0..w as i64 {
+            g.set(Cell::new(x, 0), 100);
+            g.set(Cell::new(x, h as i64 - 1), 100);
+        }
+        for y in 0..h as i64 {
+            g.set(Cell::new(0, y), 100);
+            g.set(Cell::new(w as i64 - 1, y), 100);
+        }
+        for x in 70..76 {
+            for y in 50..60 {
+                g.set(Cell::new(x, y), 100);
+            }
+        }
+        g
+    }
+
+    fn scan(world: &OccupancyGrid, pose: Pose2, time_us: i64) -> LidarScan {
+        let beams = (0..180)
+            .map(|i| {
+                let angle = i as f64 * std::f64::consts::TAU / 180.0;
+                let mut r = 0.0;
+                while r < 8.0 {
+                    let a = pose.theta + angle;
+                    let p = Point2::new(pose.x + r * a.cos(), pose.y + r * a.sin());
+                    if world.get(world.cell_of(p)).is_none_or(is_occupied) {
+                        break;
+                    }
+                    r += 0.005;
+                }
+                Beam {
+                    range_m: r as f32,
+                    angle_rad: angle as f32,
+                    time_us,
+                }
+            })
+            .collect();
+        LidarScan {
+            time_us,
+            beams,
+            max_range_m: 10.0,
+        }
+    }
+
+    /// A drive around the room with odometry that drifts (5 % long, slight curl).
+    fn drive() -> (Vec<StampedPose>, Vec<StampedPose>) {
+        let (mut truth, mut odom) = (Pose2::new(-2.0, -1.0, 0.0), Pose2::new(-2.0, -1.0, 0.0));
+        let (mut t, mut o) = (Vec::new(), Vec::new());
+        for k in 0..80 {
+            let step = if k % 20 < 15 {
+                Pose2::new(0.05, 0.0, 0.0)
+            } else {
+                Pose2::new(0.02, 0.0, 0.1)
+            };
+            t.push(StampedPose {
+                time_us: k * 100_000,
+                pose: truth,
+            });
+            o.push(StampedPose {
+                time_us: k * 100_000,
+                pose: odom,
+            });
+            truth = truth.compose(step);
+            odom = odom.compose(Pose2::new(step.x * 1.05, 0.0, step.theta + 0.004));
+        }
+        (t, o)
+    }
+
+    fn run(mode: SlamMode, map: OccupancyGrid) -> (Vec<f64>, Slam) {
+        let world = world();
+        let (truth, odom) = drive();
+        let mut slam = Slam::new(mode, SlamConfig::default(), map, truth[0].pose);
+        let errors = truth
+            .iter()
+            .map(|t| {
+                let estimate = slam
+                    .process(&scan(&world, t.pose, t.time_us), &odom, Some(&truth))
+                    .expect("covered");
+                estimate.pose.position().distance_to(t.pose.position())
+            })
+            .collect();
+        (errors, slam)
+    }
+
+    fn empty_map() -> OccupancyGrid {
+        OccupancyGrid::new(120, 80, 0.05, Point2::new(-3.0, -2.0)).expect("grid")
+    }
+
+    #[test]
+    fn full_slam_beats_drifting_odometry() {
+        let (errors, slam) = run(SlamMode::Full, empty_map());
+        let worst = errors.iter().cloned().fold(0.0, f64::max);
+        assert!(worst < 0.05, "full SLAM error up to {worst} m");
+        // The map found the pillar.
+        assert!(
+            slam.map().get(Cell::new(72, 49)).is_some_and(|v| v > 0)
+                || slam.map().get(Cell::new(69, 55)).is_some_and(|v| v > 0)
+        );
+        let (action, _) = run(SlamMode::ActionOnly, empty_map());
+        assert!(
+            action.last() > Some(&0.1),
+            "odometry should drift: {:?}",
+            action.last()
+        );
+    }
+
+    #[test]
+    fn localization_only_tracks_on_the_true_map() {
+        let (errors, slam) = run(SlamMode::LocalizationOnly, world());
+        let worst = errors.iter().cloned().fold(0.0, f64::max);
+        assert!(worst < 0.05, "localization error up to {worst} m");
+        assert_eq!(
+            slam.map(),
+            &world(),
+            "localization-only must not change the map"
+        );
+    }
+
+    #[test]
+    fn mapping_only_uses_the_truth_and_needs_it() {
+        let (errors, _) = run(SlamMode::MappingOnly, empty_map());
+        assert!(errors.iter().all(|&e| e < 1e-9));
+        let mut slam = Slam::new(
+            SlamMode::MappingOnly,
+            SlamConfig::default(),
+            empty_map(),
+            Pose2::default(),
+        );
+        let (_, odom) = drive();
+        let s = scan(&world(), Pose2::default(), 0);
+        assert_eq!(slam.process(&s, &odom, None), Err(SlamError::NoTruth(0)));
+        let late = scan(&world(), Pose2::default(), 1_000_000_000);
+        assert_eq!(
+            slam.process(&late, &odom, None),
+            Err(SlamError::NoOdometry(1_000_000_000))
+        );
+    }
+}
