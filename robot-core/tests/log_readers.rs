@@ -114,9 +114,26 @@ fn check_sweep_log(name: &str, scans: usize, odometry: usize, truth: usize) {
     assert_eq!(log.truth.len(), truth);
     assert_eq!(count(&raw, "TRUE_POSE"), truth);
     assert_plausible_scans(&log.scans, 207..=210);
-    // The Sweep's beam times span under a millisecond: when the driver read the beams out,
-    // not when they were measured (a rotation takes ~200 ms).
+    // The Sweep's logged beam times span under a millisecond: when the driver read the beams
+    // out, not when they were measured. The reader spreads them over the rotation that ends at
+    // the scan's time (~200 ms).
     for s in &log.scans {
+        let (first, last) = s.time_span_us();
+        assert!(
+            last == s.time_us && (100_000..1_000_000).contains(&(last - first)),
+            "{}",
+            last - first
+        );
+    }
+    let logged = read_lcm(
+        &raw,
+        &LcmChannels {
+            spread_beams_over_rotation: false,
+            ..LcmChannels::default()
+        },
+    )
+    .expect("log");
+    for s in &logged.scans {
         let (first, last) = s.time_span_us();
         assert!(
             first >= s.time_us && last - first < 1_000,
@@ -196,6 +213,8 @@ fn maebot_convex_2015() {
         truth: None,
         lidar_clockwise: true,
         max_range_m: 6.0,
+        // The RPLIDAR stamps its beams itself.
+        spread_beams_over_rotation: false,
     };
     let log = read_lcm(&raw, &channels).expect("log");
     assert_eq!(log.scans.len(), 459);

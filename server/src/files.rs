@@ -9,6 +9,26 @@ pub fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))
 }
 
+/// Reads a binary file, naming it in the error.
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))
+}
+
+/// Writes a file whole or not at all: into a temporary beside it, then renamed over it.
+pub fn write_atomically(path: &Path, contents: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .with_context(|| format!("{} is not a file name", path.display()))?;
+    let temporary = path.with_file_name(format!(".{}.partial", name.to_string_lossy()));
+    std::fs::write(&temporary, contents)
+        .and_then(|()| std::fs::rename(&temporary, path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&temporary);
+            e
+        })
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
 /// Reads a course `.map` file; errors name the file and the line.
 pub fn read_map(path: &Path) -> Result<OccupancyGrid> {
     let text = read_text(path)?;
@@ -25,6 +45,16 @@ mod tests {
         let path = dir.join(name);
         std::fs::write(&path, contents).expect("write temp file");
         path
+    }
+
+    #[test]
+    fn atomic_write_replaces_whole_and_leaves_no_temporary() {
+        let path = temp_file("out.txt", "old");
+        write_atomically(&path, b"new").expect("writable");
+        assert_eq!(std::fs::read_to_string(&path).expect("readable"), "new");
+        let dir = path.parent().expect("dir");
+        assert!(!dir.join(".out.txt.partial").exists());
+        assert!(write_atomically(&dir.join("missing-dir/x"), b"x").is_err());
     }
 
     #[test]

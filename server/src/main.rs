@@ -1,9 +1,10 @@
-//! `botlab`: the MBot's command line. Benchmark and test tools for the autonomy core.
+//! `botlab`: the MBot's command line: replay, benchmark and test tools for the autonomy core.
 
 mod cli;
 mod files;
 
 use clap::{Parser, Subcommand};
+use robot_core::slam::SlamMode;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -31,6 +32,79 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Replay a log through SLAM and measure it against the log's ground truth.
+    Slam {
+        /// The log (LCM event log or CARMEN, optionally .gz).
+        log: PathBuf,
+        /// The SLAM mode.
+        #[arg(long, value_enum, default_value_t = Mode::Full)]
+        mode: Mode,
+        /// The map to localize on (localization-only).
+        #[arg(long)]
+        map: Option<PathBuf>,
+        /// The LCM channel of ground-truth poses ("none" for none).
+        #[arg(long, default_value = "TRUE_POSE")]
+        truth: String,
+        /// Number of particles.
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+        particles: Option<u32>,
+        /// Write the map here (.map, and .png beside it).
+        #[arg(long)]
+        out_map: Option<PathBuf>,
+        /// Write the poses here (`time_us x y theta` lines).
+        #[arg(long)]
+        out_poses: Option<PathBuf>,
+        /// Compare the built map with this one (occupied-cell precision, recall, F1).
+        #[arg(long)]
+        compare_map: Option<PathBuf>,
+        /// Keep the ground truth's stamps (by default it is re-timed at its constant rate).
+        #[arg(long)]
+        keep_truth_stamps: bool,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Full SLAM over a CARMEN log, scored with the SLAM benchmark's relations.
+    Relations {
+        /// The CARMEN log (optionally .gz).
+        log: PathBuf,
+        /// The relations file.
+        relations: PathBuf,
+        /// Number of particles.
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+        particles: Option<u32>,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Time particle filter updates on a real scan and map.
+    PfBench {
+        /// Particle counts, comma-separated.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "100,500,1000,4000,5000,10000"
+        )]
+        particles: Vec<usize>,
+        /// Worker threads for the sensor model.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+        threads: u32,
+        /// The log to take the scan from.
+        #[arg(
+            long,
+            default_value = "tests/data/lcm/sweep_drive_square_10mx10m_5cm.log"
+        )]
+        log: PathBuf,
+        /// The map to score on.
+        #[arg(
+            long,
+            default_value = "tests/data/lcm/sweep_drive_square_10mx10m_5cm.map"
+        )]
+        map: PathBuf,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Run a Moving AI scenario file and compare with its optimal lengths.
     Movingai {
         /// The `.map` grid.
@@ -43,11 +117,67 @@ enum Command {
     },
 }
 
+/// SLAM modes on the command line.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Mode {
+    Full,
+    MappingOnly,
+    LocalizationOnly,
+    ActionOnly,
+}
+
+impl From<Mode> for SlamMode {
+    fn from(m: Mode) -> Self {
+        match m {
+            Mode::Full => SlamMode::Full,
+            Mode::MappingOnly => SlamMode::MappingOnly,
+            Mode::LocalizationOnly => SlamMode::LocalizationOnly,
+            Mode::ActionOnly => SlamMode::ActionOnly,
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let args = Args::parse();
     let outcome = match args.command {
         Command::AstarTest { dir, repeats, json } => cli::astar_test::run(&dir, repeats, json),
         Command::Movingai { map, scen, json } => cli::movingai::run(&map, &scen, json),
+        Command::Slam {
+            log,
+            mode,
+            map,
+            truth,
+            particles,
+            out_map,
+            out_poses,
+            compare_map,
+            keep_truth_stamps,
+            json,
+        } => cli::slam::run(cli::slam::SlamArgs {
+            log,
+            mode: mode.into(),
+            map,
+            truth,
+            particles: particles.map(|n| n as usize),
+            out_map,
+            out_poses,
+            compare_map,
+            keep_truth_stamps,
+            json,
+        }),
+        Command::Relations {
+            log,
+            relations,
+            particles,
+            json,
+        } => cli::relations::run(&log, &relations, particles.map(|n| n as usize), json),
+        Command::PfBench {
+            particles,
+            threads,
+            log,
+            map,
+            json,
+        } => cli::pf_bench::run(&log, &map, &particles, threads as usize, json),
     };
     match outcome {
         Ok(true) => ExitCode::SUCCESS,

@@ -1,10 +1,12 @@
-//! Measuring results: summary statistics, trajectory errors against ground truth, and the
-//! relations metric of the Freiburg SLAM benchmark.
+//! Measuring results: summary statistics, trajectory errors against ground truth, the
+//! relations metric of the Freiburg SLAM benchmark, and map agreement.
 
+mod map_agreement;
 mod relations;
 mod stats;
 mod trajectory;
 
+pub use map_agreement::{map_agreement, MapAgreement};
 pub use relations::{
     parse_relations, relations_error, Relation, RelationsError, RelationsParseError,
 };

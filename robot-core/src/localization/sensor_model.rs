@@ -4,7 +4,6 @@
 
 use crate::geometry::{Point2, Pose2};
 use crate::grid::{is_occupied, OccupancyGrid};
-use crate::planning::ObstacleDistanceGrid;
 use crate::scan::LidarScan;
 use serde::{Deserialize, Serialize};
 
@@ -114,7 +113,10 @@ impl Default for SensorModelConfig {
     }
 }
 
-/// The likelihood field: a table of per-cell log-likelihoods of a beam ending there.
+/// The likelihood field: a table of per-cell log-likelihoods of a beam ending there. The
+/// Gaussian is cut at 4σ, so each occupied cell only raises the cells within 4σ of it: the
+/// field is built by stamping that small kernel around every occupied cell, which is exact and
+/// much cheaper than a distance transform of the whole window (occupied cells are few).
 #[derive(Debug, Clone)]
 pub struct LikelihoodField {
     origin: Point2,
@@ -122,106 +124,99 @@ pub struct LikelihoodField {
     width: usize,
     height: usize,
     log_p: Vec<f32>,
-    /// The log-likelihood of an end point off the map.
-    outside: f32,
-    config: SensorModelConfig,
+    /// The log-likelihood of an end point far from every obstacle, or off the map.
+    floor: f32,
+    /// Cell offsets within 4σ and their log-likelihoods, nearest first.
+    kernel: Vec<(i64, i64, f32)>,
 }
 
 impl LikelihoodField {
     /// The field of a whole map.
     pub fn new(grid: &OccupancyGrid, config: SensorModelConfig) -> Self {
-        let outside = (config.z_rand.ln() * config.beam_weight) as f32;
+        let c = &config;
+        let log_p_at = |distance_m: f64| {
+            let z = distance_m / c.sigma_hit_m;
+            let gaussian = if z > 4.0 { 0.0 } else { (-0.5 * z * z).exp() };
+            ((c.z_hit * gaussian + c.z_rand).ln() * c.beam_weight) as f32
+        };
+        let floor = log_p_at(f64::INFINITY);
+        let res = grid.resolution_m();
+        let reach = (4.0 * c.sigma_hit_m / res).floor() as i64;
+        let mut kernel: Vec<(i64, i64, f32)> = (-reach..=reach)
+            .flat_map(|dy| (-reach..=reach).map(move |dx| (dx, dy)))
+            .filter_map(|(dx, dy)| {
+                let d = ((dx * dx + dy * dy) as f64).sqrt() * res;
+                (d <= 4.0 * c.sigma_hit_m).then(|| (dx, dy, log_p_at(d)))
+            })
+            .collect();
+        kernel.sort_by(|a, b| b.2.total_cmp(&a.2));
         let mut field = Self {
             origin: grid.origin(),
-            resolution_m: grid.resolution_m(),
+            resolution_m: res,
             width: grid.width(),
             height: grid.height(),
-            log_p: vec![outside; grid.cells().len()],
-            outside,
-            config,
+            log_p: vec![floor; grid.cells().len()],
+            floor,
+            kernel,
         };
-        field.fill(
-            &ObstacleDistanceGrid::exact(grid),
-            0,
-            0,
-            grid.width(),
-            grid.height(),
-        );
+        field.stamp(grid, 0, 0, grid.width(), grid.height());
         field
     }
 
-    /// Recomputes the field within `radius_m` of `center` after the map changed there. The
-    /// distance transform runs on the window plus a margin, enough for every distance the
-    /// Gaussian can tell apart from the uniform floor.
+    /// Recomputes the field within `radius_m` of `center` after the map changed there.
     pub fn refresh(&mut self, grid: &OccupancyGrid, center: Point2, radius_m: f64) {
-        let margin_m = 4.0 * self.config.sigma_hit_m + self.resolution_m;
         let cell = grid.cell_of(center);
-        let reach = ((radius_m + margin_m) / self.resolution_m).ceil() as i64;
-        let pad = (margin_m / self.resolution_m).ceil() as i64;
+        let reach = (radius_m / self.resolution_m).ceil() as i64;
         let clamp_x = |x: i64| x.clamp(0, grid.width() as i64) as usize;
         let clamp_y = |y: i64| y.clamp(0, grid.height() as i64) as usize;
-        let (x0, x1) = (clamp_x(cell.x - reach), clamp_x(cell.x + reach + 1));
-        let (y0, y1) = (clamp_y(cell.y - reach), clamp_y(cell.y + reach + 1));
-        if x0 >= x1 || y0 >= y1 {
-            return;
-        }
-        let (w, h) = (x1 - x0, y1 - y0);
-        let mut cells = Vec::with_capacity(w * h);
-        for row in grid.cells().chunks(grid.width()).skip(y0).take(h) {
-            cells.extend_from_slice(&row[x0..x1]);
-        }
-        let Ok(window) =
-            OccupancyGrid::from_cells(w, h, self.resolution_m, Point2::default(), cells)
-        else {
-            return;
-        };
-        let distances = ObstacleDistanceGrid::exact(&window);
-        // Keep only the inner part, whose distances the margin makes right.
-        let inner = |lo: usize, hi: usize, edge: usize| {
-            let lo_in = if lo == 0 {
-                0
-            } else {
-                (pad as usize).min(hi - lo)
-            };
-            let hi_in = if hi == edge {
-                hi - lo
-            } else {
-                (hi - lo).saturating_sub(pad as usize)
-            };
-            (lo_in, hi_in.max(lo_in))
-        };
-        let (ix0, ix1) = inner(x0, x1, grid.width());
-        let (iy0, iy1) = inner(y0, y1, grid.height());
-        for wy in iy0..iy1 {
-            for wx in ix0..ix1 {
-                let d = distances.at_index(wy * w + wx);
-                self.log_p[(y0 + wy) * self.width + x0 + wx] = self.cell_log_p(d);
-            }
+        let (x0, x1) = (
+            clamp_x(cell.x.saturating_sub(reach)),
+            clamp_x(cell.x.saturating_add(reach + 1)),
+        );
+        let (y0, y1) = (
+            clamp_y(cell.y.saturating_sub(reach)),
+            clamp_y(cell.y.saturating_add(reach + 1)),
+        );
+        if x0 < x1 && y0 < y1 {
+            self.stamp(grid, x0, y0, x1, y1);
         }
     }
 
-    fn fill(&mut self, distances: &ObstacleDistanceGrid, x0: usize, y0: usize, w: usize, h: usize) {
-        for y in 0..h {
-            for x in 0..w {
-                let d = distances.at_index(y * w + x);
-                self.log_p[(y0 + y) * self.width + x0 + x] = self.cell_log_p(d);
+    /// Rewrites the cells of `[x0, x1) × [y0, y1)` from the occupied cells within 4σ of them.
+    fn stamp(&mut self, grid: &OccupancyGrid, x0: usize, y0: usize, x1: usize, y1: usize) {
+        for row in self.log_p[y0 * self.width..y1 * self.width].chunks_mut(self.width) {
+            row[x0..x1].fill(self.floor);
+        }
+        let margin = self.kernel.iter().map(|k| k.0.abs()).max().unwrap_or(0) as usize;
+        let (sx0, sy0) = (x0.saturating_sub(margin), y0.saturating_sub(margin));
+        let (sx1, sy1) = (
+            (x1 + margin).min(self.width),
+            (y1 + margin).min(self.height),
+        );
+        let cells = grid.cells();
+        for y in sy0..sy1 {
+            for x in sx0..sx1 {
+                if !is_occupied(cells[y * self.width + x]) {
+                    continue;
+                }
+                for &(dx, dy, value) in &self.kernel {
+                    let (tx, ty) = (x as i64 + dx, y as i64 + dy);
+                    if tx < x0 as i64 || ty < y0 as i64 || tx >= x1 as i64 || ty >= y1 as i64 {
+                        continue;
+                    }
+                    let target = &mut self.log_p[ty as usize * self.width + tx as usize];
+                    *target = target.max(value);
+                }
             }
         }
-    }
-
-    /// Beyond 4σ the Gaussian is cut to zero, so a window refresh with a 4σ margin is exact.
-    fn cell_log_p(&self, distance_m: f64) -> f32 {
-        let c = &self.config;
-        let z = distance_m / c.sigma_hit_m;
-        let gaussian = if z > 4.0 { 0.0 } else { (-0.5 * z * z).exp() };
-        ((c.z_hit * gaussian + c.z_rand).ln() * c.beam_weight) as f32
     }
 
     fn lookup(&self, p: Point2) -> f32 {
-        let x = ((p.x - self.origin.x) / self.resolution_m).floor();
-        let y = ((p.y - self.origin.y) / self.resolution_m).floor();
-        if x < 0.0 || y < 0.0 || x >= self.width as f64 || y >= self.height as f64 {
-            return self.outside;
+        let x = (p.x - self.origin.x) / self.resolution_m;
+        let y = (p.y - self.origin.y) / self.resolution_m;
+        // Truncation is floor for the non-negative values that pass the test.
+        if !(x >= 0.0 && y >= 0.0 && x < self.width as f64 && y < self.height as f64) {
+            return self.floor;
         }
         self.log_p[y as usize * self.width + x as usize]
     }
@@ -361,6 +356,26 @@ mod tests {
             ] {
                 assert!(best > model.log_likelihood(off, &prepared), "{off:?}");
             }
+        }
+    }
+
+    #[test]
+    fn stamped_field_equals_the_field_of_the_exact_distance_transform() {
+        let mut grid = room();
+        grid.set(Cell::new(33, 47), 100);
+        grid.set(Cell::new(34, 47), 100);
+        let config = SensorModelConfig::default();
+        let field = LikelihoodField::new(&grid, config.clone());
+        let distances = crate::planning::ObstacleDistanceGrid::exact(&grid);
+        for (i, &value) in field.log_p.iter().enumerate() {
+            let z = distances.at_index(i) / config.sigma_hit_m;
+            let gaussian = if z > 4.0 { 0.0 } else { (-0.5 * z * z).exp() };
+            let expected =
+                ((config.z_hit * gaussian + config.z_rand).ln() * config.beam_weight) as f32;
+            assert!(
+                (value - expected).abs() < 1e-6,
+                "cell {i}: {value} vs {expected}"
+            );
         }
     }
 

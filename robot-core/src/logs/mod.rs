@@ -95,6 +95,10 @@ pub struct LcmChannels {
     pub lidar_clockwise: bool,
     /// Range at and beyond which a reading is no return, metres (`lidar_t` has no such field).
     pub max_range_m: f32,
+    /// Replace the logged beam times by times spread evenly over the rotation that ends at the
+    /// scan's `utime`: the Sweep logs stamp beams at readout (a whole scan within 1 ms) though
+    /// a rotation takes 200 ms; against ground truth the spread times fit the map best.
+    pub spread_beams_over_rotation: bool,
 }
 
 impl Default for LcmChannels {
@@ -107,6 +111,7 @@ impl Default for LcmChannels {
             truth: Some("TRUE_POSE".into()),
             lidar_clockwise: true,
             max_range_m: 40.0,
+            spread_beams_over_rotation: true,
         }
     }
 }
@@ -218,6 +223,9 @@ pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogErr
         }
     }
     log.scans.sort_by_key(|s| s.time_us);
+    if channels.spread_beams_over_rotation {
+        spread_beams(&mut log.scans);
+    }
     for (what, poses) in [("odometry", &mut log.odometry), ("truth", &mut log.truth)] {
         poses.sort_by_key(|p| p.time_us);
         let before = poses.len();
@@ -233,6 +241,51 @@ pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogErr
     Ok(log)
 }
 
+/// Rotations shorter or longer than these are taken for gaps in the log, not rotations, µs.
+const ROTATION_US: std::ops::RangeInclusive<i64> = 20_000..=1_000_000;
+
+/// Gives each scan's beams times spread evenly over the rotation ending at the scan's time
+/// (the interval since the scan before; the first scan takes the interval after it).
+fn spread_beams(scans: &mut [LidarScan]) {
+    let times: Vec<i64> = scans.iter().map(|s| s.time_us).collect();
+    for (i, scan) in scans.iter_mut().enumerate() {
+        let interval = match (i.checked_sub(1).map(|j| times[j]), times.get(i + 1)) {
+            (Some(before), _) => scan.time_us - before,
+            (None, Some(&after)) => after - scan.time_us,
+            (None, None) => 0,
+        };
+        if !ROTATION_US.contains(&interval) {
+            continue;
+        }
+        let n = scan.beams.len() as i64;
+        for (k, beam) in scan.beams.iter_mut().enumerate() {
+            beam.time_us = scan.time_us - interval + interval * (k as i64 + 1) / n;
+        }
+    }
+}
+
+impl RobotLog {
+    /// Re-times the ground truth at a constant rate, by message index between its first and
+    /// last stamp, for truth published at a fixed rate but stamped on arrival. Returns the
+    /// largest change, µs. (The 2018 Sweep logs' `TRUE_POSE`, ~98 Hz, arrives in bursts: its
+    /// stamps are up to 1.6 s late, and re-timed it agrees with the lidar and the map far
+    /// better.)
+    pub fn retime_truth_at_constant_rate(&mut self) -> i64 {
+        let n = self.truth.len();
+        if n < 2 {
+            return 0;
+        }
+        let (first, last) = (self.truth[0].time_us, self.truth[n - 1].time_us);
+        let mut largest = 0;
+        for (k, pose) in self.truth.iter_mut().enumerate() {
+            let time_us = first + ((last - first) as i128 * k as i128 / (n as i128 - 1)) as i64;
+            largest = largest.max((pose.time_us - time_us).abs());
+            pose.time_us = time_us;
+        }
+        largest
+    }
+}
+
 /// Reads a CARMEN log (ASCII text).
 pub fn read_carmen(bytes: &[u8]) -> Result<RobotLog, LogError> {
     Ok(carmen::robot_log(carmen::text(bytes)?)?)
@@ -246,6 +299,54 @@ pub fn read_log(bytes: &[u8], lcm_channels: &LcmChannels) -> Result<RobotLog, Lo
         read_lcm(&bytes, lcm_channels)
     } else {
         read_carmen(&bytes)
+    }
+}
+
+#[cfg(test)]
+mod retiming_tests {
+    use super::*;
+
+    fn scan(time_us: i64, beams: usize) -> LidarScan {
+        LidarScan {
+            time_us,
+            beams: vec![
+                Beam {
+                    range_m: 1.0,
+                    angle_rad: 0.0,
+                    time_us,
+                };
+                beams
+            ],
+            max_range_m: 10.0,
+        }
+    }
+
+    #[test]
+    fn beams_spread_over_the_rotation_ending_at_the_scan() {
+        let mut scans = vec![scan(1_000_000, 4), scan(1_200_000, 4), scan(5_000_000, 2)];
+        spread_beams(&mut scans);
+        let times = |s: &LidarScan| s.beams.iter().map(|b| b.time_us).collect::<Vec<_>>();
+        assert_eq!(times(&scans[0]), [850_000, 900_000, 950_000, 1_000_000]);
+        assert_eq!(
+            times(&scans[1]),
+            [1_050_000, 1_100_000, 1_150_000, 1_200_000]
+        );
+        // A 3.8 s gap is no rotation: the logged times stay.
+        assert_eq!(times(&scans[2]), [5_000_000, 5_000_000]);
+    }
+
+    #[test]
+    fn truth_is_retimed_evenly_between_its_ends() {
+        let mut log = RobotLog::default();
+        for t in [0, 10, 500, 505, 510, 50] {
+            log.truth.push(StampedPose {
+                time_us: t,
+                pose: Pose2::default(),
+            });
+        }
+        assert_eq!(log.retime_truth_at_constant_rate(), 500 - 20);
+        let times: Vec<i64> = log.truth.iter().map(|p| p.time_us).collect();
+        assert_eq!(times, [0, 10, 20, 30, 40, 50]);
     }
 }
 

@@ -1,0 +1,95 @@
+//! `botlab relations LOG RELATIONS`: full SLAM over a CARMEN log, scored with the Freiburg
+//! benchmark's relations metric.
+
+use super::slam::{grid_around, initial_pose, load_log, replay};
+use crate::files::read_text;
+use anyhow::{bail, Context, Result};
+use robot_core::eval::{parse_relations, relations_error, Summary};
+use robot_core::slam::{SlamConfig, SlamMode};
+use serde::Serialize;
+use std::path::Path;
+
+#[derive(Serialize)]
+struct MeanStd {
+    mean: f64,
+    std: f64,
+}
+
+impl From<Summary> for MeanStd {
+    fn from(s: Summary) -> Self {
+        Self {
+            mean: s.mean,
+            std: s.std,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct Report {
+    relations: usize,
+    unmatched: usize,
+    trans_m: MeanStd,
+    rot_deg: MeanStd,
+    wall_s: f64,
+    data_s: f64,
+    realtime_factor: f64,
+}
+
+/// Runs `botlab relations`.
+pub fn run(
+    log_path: &Path,
+    relations_path: &Path,
+    particles: Option<usize>,
+    json: bool,
+) -> Result<bool> {
+    let relations = parse_relations(&read_text(relations_path)?)
+        .with_context(|| format!("{}: invalid relations", relations_path.display()))?;
+    if relations.is_empty() {
+        bail!("{}: no relations", relations_path.display());
+    }
+    let log = load_log(log_path, None, true)?;
+    let mut config = SlamConfig::default();
+    if let Some(n) = particles {
+        config.filter.particles = n;
+    }
+    let map = grid_around(
+        &log.odometry,
+        f64::from(config.mapper.max_range_m) + 1.0,
+        0.05,
+    )?;
+    let result = replay(&log, SlamMode::Full, config, map, initial_pose(&log)?);
+    let error = relations_error(&result.estimates, &relations).with_context(|| {
+        format!(
+            "no relation of {} matches a scan of {}",
+            relations_path.display(),
+            log_path.display()
+        )
+    })?;
+    let report = Report {
+        relations: error.used,
+        unmatched: error.unmatched,
+        trans_m: error.translation_m.into(),
+        rot_deg: error.rotation_deg.into(),
+        wall_s: result.wall_s,
+        data_s: result.data_s,
+        realtime_factor: result.data_s / result.wall_s.max(1e-9),
+    };
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{} relations ({} unmatched): translation {:.4} ± {:.4} m, rotation {:.3} ± {:.3}°",
+            report.relations,
+            report.unmatched,
+            report.trans_m.mean,
+            report.trans_m.std,
+            report.rot_deg.mean,
+            report.rot_deg.std
+        );
+        println!(
+            "wall {:.1} s for {:.1} s of data: {:.1}× real time",
+            report.wall_s, report.data_s, report.realtime_factor
+        );
+    }
+    Ok(true)
+}

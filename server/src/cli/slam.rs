@@ -1,0 +1,284 @@
+//! `botlab slam LOG`: replays a log through SLAM in one of the course's modes and measures the
+//! poses against the log's ground truth (the BotLab report's Table VIII).
+
+use crate::files::{read_bytes, read_map, write_atomically};
+use anyhow::{bail, Context, Result};
+use robot_core::eval::{map_agreement, trajectory_error, MapAgreement, TrajectoryError};
+use robot_core::geometry::{Point2, Pose2};
+use robot_core::grid::OccupancyGrid;
+use robot_core::logs::{read_log, LcmChannels, RobotLog};
+use robot_core::scan::{pose_at, StampedPose};
+use robot_core::slam::{Slam, SlamConfig, SlamMode};
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What `botlab slam` was asked to do.
+pub struct SlamArgs {
+    /// The log file (LCM or CARMEN, optionally gzip-compressed).
+    pub log: PathBuf,
+    /// The SLAM mode.
+    pub mode: SlamMode,
+    /// A `.map` to localize on (localization-only).
+    pub map: Option<PathBuf>,
+    /// The ground-truth channel of an LCM log; "none" for none.
+    pub truth: String,
+    /// Particle count.
+    pub particles: Option<usize>,
+    /// Where to write the map (`.map`, and `.png` beside it).
+    pub out_map: Option<PathBuf>,
+    /// Where to write the poses (`time_us x y theta` lines).
+    pub out_poses: Option<PathBuf>,
+    /// A reference map to compare the built map with (occupied-cell F1).
+    pub compare_map: Option<PathBuf>,
+    /// Keep the truth's own stamps instead of re-timing it at its constant rate.
+    pub keep_truth_stamps: bool,
+    /// Print JSON.
+    pub json: bool,
+}
+
+/// The outcome of replaying a log.
+pub struct Replay {
+    /// One estimate per processed scan.
+    pub estimates: Vec<StampedPose>,
+    /// Scans that could not be processed (no odometry or truth at their time).
+    pub skipped: usize,
+    /// The final map.
+    pub map: OccupancyGrid,
+    /// Time spent in SLAM, seconds.
+    pub wall_s: f64,
+    /// Time the log's scans span, seconds.
+    pub data_s: f64,
+}
+
+/// Reads a log, naming the file in errors; the ground truth is re-timed at its constant rate
+/// unless `keep_truth_stamps`.
+pub fn load_log(path: &Path, truth: Option<String>, keep_truth_stamps: bool) -> Result<RobotLog> {
+    let bytes = read_bytes(path)?;
+    let channels = LcmChannels {
+        truth,
+        ..LcmChannels::default()
+    };
+    let mut log = read_log(&bytes, &channels)
+        .with_context(|| format!("{}: cannot read log", path.display()))?;
+    if !keep_truth_stamps && log.truth.len() > 1 {
+        let moved_us = log.retime_truth_at_constant_rate();
+        eprintln!(
+            "{}: ground truth re-timed at its constant rate (stamps moved by up to {:.3} s; --keep-truth-stamps to keep them)",
+            path.display(),
+            moved_us as f64 * 1e-6
+        );
+    }
+    for warning in &log.warnings {
+        eprintln!("{}: {warning}", path.display());
+    }
+    if log.scans.is_empty() {
+        bail!("{}: no lidar scans", path.display());
+    }
+    if log.odometry.is_empty() {
+        bail!("{}: no odometry", path.display());
+    }
+    Ok(log)
+}
+
+/// An empty grid covering a trajectory plus the lidar's reach around it.
+pub fn grid_around(
+    trajectory: &[StampedPose],
+    reach_m: f64,
+    resolution_m: f64,
+) -> Result<OccupancyGrid> {
+    let (mut lo, mut hi) = (
+        Point2::new(f64::MAX, f64::MAX),
+        Point2::new(f64::MIN, f64::MIN),
+    );
+    for p in trajectory {
+        lo = Point2::new(lo.x.min(p.pose.x), lo.y.min(p.pose.y));
+        hi = Point2::new(hi.x.max(p.pose.x), hi.y.max(p.pose.y));
+    }
+    let origin = Point2::new(lo.x - reach_m, lo.y - reach_m);
+    let width = ((hi.x - lo.x + 2.0 * reach_m) / resolution_m).ceil() as usize;
+    let height = ((hi.y - lo.y + 2.0 * reach_m) / resolution_m).ceil() as usize;
+    Ok(OccupancyGrid::new(width, height, resolution_m, origin)?)
+}
+
+/// Runs SLAM over every scan of `log`.
+pub fn replay(
+    log: &RobotLog,
+    mode: SlamMode,
+    config: SlamConfig,
+    map: OccupancyGrid,
+    initial: Pose2,
+) -> Replay {
+    let truth = (!log.truth.is_empty()).then_some(log.truth.as_slice());
+    let mut slam = Slam::new(mode, config, map, initial);
+    let mut estimates = Vec::with_capacity(log.scans.len());
+    let mut skipped = 0;
+    let started = Instant::now();
+    for scan in &log.scans {
+        match slam.process(scan, &log.odometry, truth) {
+            Ok(estimate) => estimates.push(estimate),
+            Err(_) => skipped += 1,
+        }
+    }
+    let wall_s = started.elapsed().as_secs_f64();
+    let first = log.scans.first().map_or(0, |s| s.time_span_us().0);
+    let last = log.scans.last().map_or(0, |s| s.time_span_us().1);
+    Replay {
+        estimates,
+        skipped,
+        map: slam.map().clone(),
+        wall_s,
+        data_s: (last - first) as f64 * 1e-6,
+    }
+}
+
+/// Where the robot starts: the ground truth at the first scan if there is one (so errors are
+/// measured in the truth's frame), else the odometry.
+pub fn initial_pose(log: &RobotLog) -> Result<Pose2> {
+    let t = log.scans[0].time_span_us().1;
+    pose_at(&log.truth, t)
+        .or_else(|| pose_at(&log.odometry, t))
+        .or_else(|| log.odometry.first().map(|p| p.pose))
+        .context("no pose at the first scan")
+}
+
+#[derive(Serialize)]
+struct Xy {
+    x: f64,
+    y: f64,
+}
+
+#[derive(Serialize)]
+struct Rms {
+    x: f64,
+    y: f64,
+    pos: f64,
+}
+
+#[derive(Serialize)]
+struct Report {
+    mode: &'static str,
+    scans: usize,
+    skipped: usize,
+    rms_m: Option<Rms>,
+    std_m: Option<Xy>,
+    rms_theta_rad: Option<f64>,
+    max_pos_m: Option<f64>,
+    map_agreement: Option<MapAgreement>,
+    wall_s: f64,
+    data_s: f64,
+    realtime_factor: f64,
+}
+
+/// Runs `botlab slam`.
+pub fn run(args: SlamArgs) -> Result<bool> {
+    let truth_channel = (args.truth != "none").then(|| args.truth.clone());
+    let log = load_log(&args.log, truth_channel, args.keep_truth_stamps)?;
+    let mut config = SlamConfig::default();
+    if let Some(n) = args.particles {
+        config.filter.particles = n;
+    }
+    let map = match (&args.map, args.mode) {
+        (Some(path), _) => read_map(path)?,
+        (None, SlamMode::LocalizationOnly) => bail!("localization-only needs --map FILE"),
+        (None, _) => {
+            let trajectory = if log.truth.is_empty() {
+                &log.odometry
+            } else {
+                &log.truth
+            };
+            grid_around(trajectory, f64::from(config.mapper.max_range_m) + 1.0, 0.05)?
+        }
+    };
+    if args.mode == SlamMode::MappingOnly && log.truth.is_empty() {
+        bail!(
+            "mapping-only needs ground truth: the log has no {} channel",
+            args.truth
+        );
+    }
+    let initial = initial_pose(&log)?;
+    let result = replay(&log, args.mode, config, map, initial);
+    let error = trajectory_error(&result.estimates, &log.truth);
+    // Agreement within one cell, after the best shift of up to two cells.
+    let agreement = match &args.compare_map {
+        Some(path) => map_agreement(&result.map, &read_map(path)?, 0.05, 2),
+        None => None,
+    };
+    if let Some(path) = &args.out_map {
+        write_map(path, &result.map)?;
+    }
+    if let Some(path) = &args.out_poses {
+        let mut text = String::from("# time_us x_m y_m theta_rad\n");
+        for e in &result.estimates {
+            let _ = writeln!(
+                text,
+                "{} {:.6} {:.6} {:.6}",
+                e.time_us, e.pose.x, e.pose.y, e.pose.theta
+            );
+        }
+        write_atomically(path, text.as_bytes())?;
+    }
+    let report = Report {
+        mode: args.mode.name(),
+        scans: result.estimates.len(),
+        skipped: result.skipped,
+        rms_m: error.map(|e| Rms {
+            x: e.rms_x_m,
+            y: e.rms_y_m,
+            pos: e.rms_pos_m,
+        }),
+        std_m: error.map(|e| Xy {
+            x: e.std_x_m,
+            y: e.std_y_m,
+        }),
+        rms_theta_rad: error.map(|e| e.rms_theta_rad),
+        max_pos_m: error.map(|e| e.max_pos_m),
+        map_agreement: agreement,
+        wall_s: result.wall_s,
+        data_s: result.data_s,
+        realtime_factor: result.data_s / result.wall_s.max(1e-9),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print_table(&report, error.as_ref());
+    }
+    Ok(true)
+}
+
+fn print_table(r: &Report, error: Option<&TrajectoryError>) {
+    println!("mode {}: {} scans ({} skipped)", r.mode, r.scans, r.skipped);
+    match error {
+        Some(e) => {
+            println!("error vs truth over {} poses:", e.compared);
+            println!(
+                "  RMS x {:.4} m   y {:.4} m   position {:.4} m   (max {:.4} m)",
+                e.rms_x_m, e.rms_y_m, e.rms_pos_m, e.max_pos_m
+            );
+            println!("  std x {:.4} m   y {:.4} m", e.std_x_m, e.std_y_m);
+            println!(
+                "  RMS heading {:.4} rad ({:.2}°)",
+                e.rms_theta_rad,
+                e.rms_theta_rad.to_degrees()
+            );
+        }
+        None => println!("no ground truth to compare with"),
+    }
+    if let Some(a) = &r.map_agreement {
+        println!(
+            "map agreement (occupied cells within 5 cm): precision {:.3} recall {:.3} F1 {:.3} at shift ({:.2}, {:.2}) m",
+            a.precision, a.recall, a.f1, a.shift_m.0, a.shift_m.1
+        );
+    }
+    println!(
+        "wall {:.2} s for {:.1} s of data: {:.1}× real time",
+        r.wall_s, r.data_s, r.realtime_factor
+    );
+}
+
+/// Writes a map as `.map` and a PNG beside it.
+pub fn write_map(path: &Path, map: &OccupancyGrid) -> Result<()> {
+    write_atomically(path, map.to_map_string().as_bytes())?;
+    write_atomically(&path.with_extension("png"), &map.to_png()?)
+}
