@@ -22,9 +22,8 @@ pub fn write_atomically(path: &Path, contents: &[u8]) -> Result<()> {
     let temporary = path.with_file_name(format!(".{}.partial", name.to_string_lossy()));
     std::fs::write(&temporary, contents)
         .and_then(|()| std::fs::rename(&temporary, path))
-        .map_err(|e| {
+        .inspect_err(|_| {
             let _ = std::fs::remove_file(&temporary);
-            e
         })
         .with_context(|| format!("cannot write {}", path.display()))
 }
