@@ -8,5 +8,6 @@ pub mod sensor_model;
 pub use action_model::{MotionModel, OdometryModel, OdometryModelConfig};
 pub use particle_filter::{Particle, ParticleFilter, ParticleFilterConfig};
 pub use sensor_model::{
-    EndpointModel, LikelihoodField, PreparedScan, SensorModel, SensorModelConfig, SensorModelKind,
+    EndpointModel, LikelihoodField, PreparedScan, Ray, SensorModel, SensorModelConfig,
+    SensorModelKind,
 };

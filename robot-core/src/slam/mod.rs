@@ -3,6 +3,9 @@
 //! first scan builds the map; then each scan is localized against the map and added to it).
 
 use crate::geometry::Pose2;
+
+pub mod loop_closure;
+pub mod pose_graph;
 use crate::grid::OccupancyGrid;
 use crate::localization::{
     EndpointModel, LikelihoodField, OdometryModel, OdometryModelConfig, Particle, ParticleFilter,

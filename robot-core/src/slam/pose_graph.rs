@@ -1,0 +1,279 @@
+//! A 2-D pose graph and its least-squares optimisation (Gauss–Newton; each step solved by
+//! preconditioned conjugate gradients on the sparse normal equations). The first node is held
+//! fixed.
+
+use crate::geometry::{wrap_angle, Pose2};
+
+/// A measured relative pose between two nodes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Edge {
+    /// The node the measurement is expressed in.
+    pub from: usize,
+    /// The node it measures.
+    pub to: usize,
+    /// The pose of `to` in the frame of `from`.
+    pub measurement: Pose2,
+    /// Inverse variances of x, y (metres⁻²) and heading (rad⁻²).
+    pub information: [f64; 3],
+}
+
+type Mat3 = [[f64; 3]; 3];
+type Vec3 = [f64; 3];
+
+const ZERO3: Mat3 = [[0.0; 3]; 3];
+
+fn mat_vec(m: &Mat3, v: &Vec3) -> Vec3 {
+    [0, 1, 2].map(|r| m[r][0] * v[0] + m[r][1] * v[1] + m[r][2] * v[2])
+}
+
+fn mat_t_vec(m: &Mat3, v: &Vec3) -> Vec3 {
+    [0, 1, 2].map(|c| m[0][c] * v[0] + m[1][c] * v[1] + m[2][c] * v[2])
+}
+
+/// `aᵀ · diag(w) · b`.
+fn at_w_b(a: &Mat3, w: &Vec3, b: &Mat3) -> Mat3 {
+    let mut out = ZERO3;
+    for (r, row) in out.iter_mut().enumerate() {
+        for (c, cell) in row.iter_mut().enumerate() {
+            *cell = (0..3).map(|k| a[k][r] * w[k] * b[k][c]).sum();
+        }
+    }
+    out
+}
+
+fn add(a: &mut Mat3, b: &Mat3) {
+    for r in 0..3 {
+        for c in 0..3 {
+            a[r][c] += b[r][c];
+        }
+    }
+}
+
+fn invert(m: &Mat3) -> Mat3 {
+    let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
+    if det.abs() < 1e-300 {
+        return ZERO3;
+    }
+    let inv = 1.0 / det;
+    let c = |r0: usize, c0: usize, r1: usize, c1: usize| m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0];
+    [
+        [c(1, 1, 2, 2) * inv, -c(0, 1, 2, 2) * inv, c(0, 1, 1, 2) * inv],
+        [-c(1, 0, 2, 2) * inv, c(0, 0, 2, 2) * inv, -c(0, 0, 1, 2) * inv],
+        [c(1, 0, 2, 1) * inv, -c(0, 0, 2, 1) * inv, c(0, 0, 1, 1) * inv],
+    ]
+}
+
+/// Nodes (poses in the map frame) and the edges between them.
+#[derive(Debug, Clone, Default)]
+pub struct PoseGraph {
+    /// The node poses.
+    pub nodes: Vec<Pose2>,
+    /// The measurements.
+    pub edges: Vec<Edge>,
+}
+
+impl PoseGraph {
+    /// The residual of an edge: the measured pose of `to` against the one the nodes imply,
+    /// in the frame of the measurement.
+    fn residual(&self, e: &Edge) -> Vec3 {
+        let predicted = self.nodes[e.from].between(self.nodes[e.to]);
+        let r = e.measurement.between(predicted);
+        [r.x, r.y, wrap_angle(r.theta)]
+    }
+
+    /// The weighted squared error Σ eᵀ Ω e.
+    pub fn chi2(&self) -> f64 {
+        self.edges
+            .iter()
+            .map(|e| {
+                let r = self.residual(e);
+                (0..3).map(|k| e.information[k] * r[k] * r[k]).sum::<f64>()
+            })
+            .sum()
+    }
+
+    /// Jacobians of the residual with respect to the two nodes.
+    fn jacobians(&self, e: &Edge) -> (Mat3, Mat3) {
+        let (xi, xj) = (self.nodes[e.from], self.nodes[e.to]);
+        let (si, ci) = xi.theta.sin_cos();
+        let (sz, cz) = e.measurement.theta.sin_cos();
+        let (dx, dy) = (xj.x - xi.x, xj.y - xi.y);
+        // Rzᵀ·Riᵀ and Rzᵀ·(dRiᵀ/dθ)·(tj − ti).
+        let rzt = [[cz, sz], [-sz, cz]];
+        let rit = [[ci, si], [-si, ci]];
+        let drit_t = [-si * dx + ci * dy, -ci * dx - si * dy];
+        let mut rr = [[0.0; 2]; 2];
+        for r in 0..2 {
+            for c in 0..2 {
+                rr[r][c] = rzt[r][0] * rit[0][c] + rzt[r][1] * rit[1][c];
+            }
+        }
+        let d = [
+            rzt[0][0] * drit_t[0] + rzt[0][1] * drit_t[1],
+            rzt[1][0] * drit_t[0] + rzt[1][1] * drit_t[1],
+        ];
+        let a = [
+            [-rr[0][0], -rr[0][1], d[0]],
+            [-rr[1][0], -rr[1][1], d[1]],
+            [0.0, 0.0, -1.0],
+        ];
+        let b = [[rr[0][0], rr[0][1], 0.0], [rr[1][0], rr[1][1], 0.0], [0.0, 0.0, 1.0]];
+        (a, b)
+    }
+
+    /// Runs up to `iterations` Gauss–Newton steps; stops early when the error stops falling.
+    /// Returns the final χ².
+    pub fn optimize(&mut self, iterations: usize) -> f64 {
+        let n = self.nodes.len();
+        let mut chi2 = self.chi2();
+        if n < 2 || self.edges.is_empty() {
+            return chi2;
+        }
+        for _ in 0..iterations {
+            let mut diagonal = vec![ZERO3; n];
+            let mut off: Vec<(usize, usize, Mat3)> = Vec::with_capacity(self.edges.len());
+            let mut b = vec![[0.0; 3]; n];
+            for e in &self.edges {
+                let r = self.residual(e);
+                let (ja, jb) = self.jacobians(e);
+                let w = e.information;
+                add(&mut diagonal[e.from], &at_w_b(&ja, &w, &ja));
+                add(&mut diagonal[e.to], &at_w_b(&jb, &w, &jb));
+                off.push((e.from, e.to, at_w_b(&ja, &w, &jb)));
+                let wr = [w[0] * r[0], w[1] * r[1], w[2] * r[2]];
+                let (ba, bb) = (mat_t_vec(&ja, &wr), mat_t_vec(&jb, &wr));
+                for k in 0..3 {
+                    b[e.from][k] += ba[k];
+                    b[e.to][k] += bb[k];
+                }
+            }
+            // Hold the first node: its row and column become the identity.
+            off.retain(|&(i, j, _)| i != 0 && j != 0);
+            diagonal[0] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            b[0] = [0.0; 3];
+            let rhs: Vec<Vec3> = b.iter().map(|v| v.map(|x| -x)).collect();
+            let step = conjugate_gradients(&diagonal, &off, &rhs, 4 * n + 100, 1e-10);
+            let previous = self.nodes.clone();
+            for (node, d) in self.nodes.iter_mut().zip(&step) {
+                *node = Pose2::new(node.x + d[0], node.y + d[1], node.theta + d[2]);
+            }
+            let next = self.chi2();
+            if !next.is_finite() || next > chi2 {
+                self.nodes = previous;
+                break;
+            }
+            let converged = chi2 - next < 1e-6 * chi2.max(1e-12);
+            chi2 = next;
+            if converged {
+                break;
+            }
+        }
+        chi2
+    }
+}
+
+/// Solves H x = rhs for the block-sparse symmetric H given by its diagonal blocks and its
+/// upper off-diagonal blocks, with block-Jacobi preconditioning.
+fn conjugate_gradients(diagonal: &[Mat3], off: &[(usize, usize, Mat3)], rhs: &[Vec3], iterations: usize, tolerance: f64) -> Vec<Vec3> {
+    let n = diagonal.len();
+    let multiply = |x: &[Vec3]| -> Vec<Vec3> {
+        let mut y: Vec<Vec3> = diagonal.iter().zip(x).map(|(m, v)| mat_vec(m, v)).collect();
+        for &(i, j, ref m) in off {
+            let (a, b) = (mat_vec(m, &x[j]), mat_t_vec(m, &x[i]));
+            for k in 0..3 {
+                y[i][k] += a[k];
+                y[j][k] += b[k];
+            }
+        }
+        y
+    };
+    let dot = |a: &[Vec3], b: &[Vec3]| -> f64 { a.iter().zip(b).map(|(u, v)| u[0] * v[0] + u[1] * v[1] + u[2] * v[2]).sum() };
+    let preconditioner: Vec<Mat3> = diagonal.iter().map(invert).collect();
+    let precondition = |r: &[Vec3]| -> Vec<Vec3> { preconditioner.iter().zip(r).map(|(m, v)| mat_vec(m, v)).collect() };
+    let mut x = vec![[0.0; 3]; n];
+    let mut r = rhs.to_vec();
+    let mut z = precondition(&r);
+    let mut p = z.clone();
+    let mut rz = dot(&r, &z);
+    let target = tolerance * dot(rhs, rhs).max(1e-300);
+    for _ in 0..iterations {
+        if dot(&r, &r) <= target {
+            break;
+        }
+        let hp = multiply(&p);
+        let php = dot(&p, &hp);
+        if php.abs() < 1e-300 {
+            break;
+        }
+        let alpha = rz / php;
+        for i in 0..n {
+            for k in 0..3 {
+                x[i][k] += alpha * p[i][k];
+                r[i][k] -= alpha * hp[i][k];
+            }
+        }
+        z = precondition(&r);
+        let rz_next = dot(&r, &z);
+        let beta = rz_next / rz;
+        rz = rz_next;
+        for i in 0..n {
+            for k in 0..3 {
+                p[i][k] = z[i][k] + beta * p[i][k];
+            }
+        }
+    }
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A square loop driven with odometry that turns 5 % too little, closed by one edge.
+    #[test]
+    fn a_loop_closure_pulls_a_drifting_square_shut() {
+        let truth: Vec<Pose2> = (0..40)
+            .map(|k| {
+                let side = k / 10;
+                let s = (k % 10) as f64 * 0.4;
+                match side {
+                    0 => Pose2::new(s, 0.0, 0.0),
+                    1 => Pose2::new(4.0, s, std::f64::consts::FRAC_PI_2),
+                    2 => Pose2::new(4.0 - s, 4.0, std::f64::consts::PI),
+                    _ => Pose2::new(0.0, 4.0 - s, -std::f64::consts::FRAC_PI_2),
+                }
+            })
+            .collect();
+        let mut graph = PoseGraph::default();
+        let mut pose = truth[0];
+        graph.nodes.push(pose);
+        for k in 1..truth.len() {
+            let true_motion = truth[k - 1].between(truth[k]);
+            let odometry = Pose2::new(true_motion.x, true_motion.y, true_motion.theta * 0.95);
+            pose = pose.compose(odometry);
+            graph.nodes.push(pose);
+            graph.edges.push(Edge {
+                from: k - 1,
+                to: k,
+                measurement: odometry,
+                information: [100.0, 100.0, 400.0],
+            });
+        }
+        let drift = graph.nodes[39].position().distance_to(truth[39].position());
+        assert!(drift > 0.5, "the test needs drift: {drift}");
+        graph.edges.push(Edge {
+            from: 0,
+            to: 39,
+            measurement: truth[0].between(truth[39]),
+            information: [1e4, 1e4, 1e4],
+        });
+        let before = graph.chi2();
+        let after = graph.optimize(20);
+        assert!(after < before * 0.1, "{before} → {after}");
+        let closed = graph.nodes[39].position().distance_to(truth[39].position());
+        assert!(closed < 0.1, "end still {closed} m off");
+        assert_eq!(graph.nodes[0], truth[0]);
+    }
+}
