@@ -104,7 +104,7 @@ impl Default for SensorModelConfig {
         Self {
             kind: SensorModelKind::LikelihoodField,
             beam_stride: 2,
-            max_range_m: 10.0,
+            max_range_m: 20.0,
             sigma_hit_m: 0.05,
             z_hit: 0.9,
             z_rand: 0.1,

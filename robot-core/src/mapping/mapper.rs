@@ -29,7 +29,7 @@ impl Default for MapperConfig {
         Self {
             k_hit: 3,
             k_miss: 1,
-            max_range_m: 10.0,
+            max_range_m: 20.0,
             min_range_m: 0.05,
             clear_no_return: true,
         }

@@ -49,15 +49,15 @@ impl Default for LoopClosureConfig {
             keyframe_distance_m: 0.4,
             keyframe_rotation_rad: 0.4,
             min_loop_travel_m: 15.0,
-            search_radius_m: 6.0,
-            window_xy_m: 1.5,
+            search_radius_m: 10.0,
+            window_xy_m: 3.0,
             window_theta_rad: 0.25,
-            submap_keyframes: 10,
+            submap_keyframes: 20,
             attempt_every: 2,
             min_score: -0.8,
-            ambiguity_margin: 0.15,
+            ambiguity_margin: 0.05,
             ambiguity_radius_m: 0.5,
-            max_range_m: 10.0,
+            max_range_m: 20.0,
             max_chi2_increase: 100.0,
         }
     }
@@ -105,7 +105,13 @@ pub fn close_loops(
                 || motion.theta.abs() >= config.keyframe_rotation_rad
         });
         if is_keyframe {
-            let prepared = PreparedScan::new(scan, estimate.time_us, |t| pose_at(odometry, t), 1, config.max_range_m);
+            let prepared = PreparedScan::new(
+                scan,
+                estimate.time_us,
+                |t| pose_at(odometry, t),
+                1,
+                config.max_range_m,
+            );
             keyframes.push(Keyframe {
                 input,
                 frontend: estimate.pose,
@@ -146,7 +152,10 @@ pub fn close_loops(
             .filter(|&k| keyframes[i].travel_m - keyframes[k].travel_m >= config.min_loop_travel_m)
             .flat_map(|k| {
                 let pose = graph.nodes[k];
-                keyframes[k].points.iter().map(move |&p| pose.transform_point(p))
+                keyframes[k]
+                    .points
+                    .iter()
+                    .map(move |&p| pose.transform_point(p))
             })
             .collect();
         let Some(matched) = match_scan(&keyframes[i].points, &submap, here, config) else {
@@ -198,18 +207,30 @@ fn motion_information(motion: Pose2) -> [f64; 3] {
     let distance = motion.position().distance_to(Point2::default());
     let sigma_xy = 0.02 + 0.05 * distance;
     let sigma_theta = 0.01 + 0.05 * motion.theta.abs();
-    [1.0 / (sigma_xy * sigma_xy), 1.0 / (sigma_xy * sigma_xy), 1.0 / (sigma_theta * sigma_theta)]
+    [
+        1.0 / (sigma_xy * sigma_xy),
+        1.0 / (sigma_xy * sigma_xy),
+        1.0 / (sigma_theta * sigma_theta),
+    ]
 }
 
 /// Matches robot-frame `points` against world-frame `submap` near `guess`: an exhaustive
 /// coarse search on a wide likelihood field, then a fine one around the best. `None` when the
 /// best match is weak or not unique.
-fn match_scan(points: &[Point2], submap: &[Point2], guess: Pose2, config: &LoopClosureConfig) -> Option<Pose2> {
+fn match_scan(
+    points: &[Point2],
+    submap: &[Point2],
+    guess: Pose2,
+    config: &LoopClosureConfig,
+) -> Option<Pose2> {
     if points.len() < 30 || submap.len() < 30 {
         return None;
     }
     let resolution_m = 0.05;
-    let (mut lo, mut hi) = (Point2::new(f64::MAX, f64::MAX), Point2::new(f64::MIN, f64::MIN));
+    let (mut lo, mut hi) = (
+        Point2::new(f64::MAX, f64::MAX),
+        Point2::new(f64::MIN, f64::MIN),
+    );
     for p in submap {
         lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
         hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
@@ -217,7 +238,13 @@ fn match_scan(points: &[Point2], submap: &[Point2], guess: Pose2, config: &LoopC
     let margin = 1.0;
     let width = ((hi.x - lo.x + 2.0 * margin) / resolution_m).ceil() as usize;
     let height = ((hi.y - lo.y + 2.0 * margin) / resolution_m).ceil() as usize;
-    let mut grid = OccupancyGrid::new(width, height, resolution_m, Point2::new(lo.x - margin, lo.y - margin)).ok()?;
+    let mut grid = OccupancyGrid::new(
+        width,
+        height,
+        resolution_m,
+        Point2::new(lo.x - margin, lo.y - margin),
+    )
+    .ok()?;
     for p in submap {
         grid.set(grid.cell_of(*p), 100);
     }
@@ -231,7 +258,7 @@ fn match_scan(points: &[Point2], submap: &[Point2], guess: Pose2, config: &LoopC
             },
         )
     };
-    let (coarse, fine) = (field(0.15), field(0.05));
+    let (coarsest, coarse, fine) = (field(0.3), field(0.1), field(0.05));
     let scan = PreparedScan {
         time_us: 0,
         rays: points
@@ -244,37 +271,46 @@ fn match_scan(points: &[Point2], submap: &[Point2], guess: Pose2, config: &LoopC
             .collect(),
     };
     let n = scan.rays.len() as f64;
-    let score = |f: &LikelihoodField, pose: Pose2| f.log_likelihood(pose, &scan) / n;
-
-    let search = |f: &LikelihoodField, center: Pose2, xy: f64, xy_step: f64, theta: f64, theta_step: f64| {
-        let steps_xy = (xy / xy_step).round() as i64;
-        let steps_theta = (theta / theta_step).round() as i64;
-        let mut results = Vec::new();
-        for t in -steps_theta..=steps_theta {
-            for dy in -steps_xy..=steps_xy {
-                for dx in -steps_xy..=steps_xy {
-                    let pose = Pose2::new(
-                        center.x + dx as f64 * xy_step,
-                        center.y + dy as f64 * xy_step,
-                        center.theta + t as f64 * theta_step,
-                    );
-                    results.push((score(f, pose), pose));
+    let best_near =
+        |f: &LikelihoodField, center: Pose2, xy: f64, xy_step: f64, theta: f64, theta_step: f64| {
+            let steps_xy = (xy / xy_step).round() as i64;
+            let steps_theta = (theta / theta_step).round() as i64;
+            let mut results = Vec::new();
+            for t in -steps_theta..=steps_theta {
+                for dy in -steps_xy..=steps_xy {
+                    for dx in -steps_xy..=steps_xy {
+                        let pose = Pose2::new(
+                            center.x + dx as f64 * xy_step,
+                            center.y + dy as f64 * xy_step,
+                            center.theta + t as f64 * theta_step,
+                        );
+                        results.push((f.log_likelihood(pose, &scan) / n, pose));
+                    }
                 }
             }
-        }
-        results
-    };
-    let coarse_results = search(&coarse, guess, config.window_xy_m, 0.1, config.window_theta_rad, 0.03);
-    let &(best_coarse, best_pose) = coarse_results.iter().max_by(|a, b| a.0.total_cmp(&b.0))?;
-    let rival = coarse_results
+            results
+        };
+    let best =
+        |results: &[(f64, Pose2)]| results.iter().copied().max_by(|a, b| a.0.total_cmp(&b.0));
+    // The whole window on a wide field, then finer fields around the best.
+    let wide = best_near(
+        &coarsest,
+        guess,
+        config.window_xy_m,
+        0.2,
+        config.window_theta_rad,
+        0.04,
+    );
+    let (best_wide, wide_pose) = best(&wide)?;
+    let rival = wide
         .iter()
-        .filter(|(_, p)| p.position().distance_to(best_pose.position()) > config.ambiguity_radius_m)
+        .filter(|(_, p)| p.position().distance_to(wide_pose.position()) > config.ambiguity_radius_m)
         .map(|r| r.0)
         .fold(f64::NEG_INFINITY, f64::max);
-    if best_coarse - rival < config.ambiguity_margin {
+    if best_wide - rival < config.ambiguity_margin {
         return None;
     }
-    let fine_results = search(&fine, best_pose, 0.1, 0.02, 0.03, 0.01);
-    let &(best_fine, pose) = fine_results.iter().max_by(|a, b| a.0.total_cmp(&b.0))?;
+    let (_, coarse_pose) = best(&best_near(&coarse, wide_pose, 0.2, 0.05, 0.04, 0.01))?;
+    let (best_fine, pose) = best(&best_near(&fine, coarse_pose, 0.05, 0.01, 0.01, 0.005))?;
     (best_fine >= config.min_score).then_some(pose)
 }

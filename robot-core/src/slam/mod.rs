@@ -2,10 +2,10 @@
 //! (poses from the action model alone), localization-only (on a given map), and full SLAM (the
 //! first scan builds the map; then each scan is localized against the map and added to it).
 
-use crate::geometry::Pose2;
-
 pub mod loop_closure;
 pub mod pose_graph;
+
+use crate::geometry::Pose2;
 use crate::grid::OccupancyGrid;
 use crate::localization::{
     EndpointModel, LikelihoodField, OdometryModel, OdometryModelConfig, Particle, ParticleFilter,
@@ -13,6 +13,7 @@ use crate::localization::{
 };
 use crate::mapping::{Mapper, MapperConfig};
 use crate::scan::{pose_at, LidarScan, StampedPose};
+use loop_closure::{close_loops, LoopClosureConfig};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -48,7 +49,7 @@ impl SlamMode {
 }
 
 /// Parameters of SLAM: those of its parts.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SlamConfig {
     /// The log-odds mapper.
@@ -59,6 +60,23 @@ pub struct SlamConfig {
     pub motion: OdometryModelConfig,
     /// The particle filter.
     pub filter: ParticleFilterConfig,
+    /// Loop closure after a full-SLAM replay ([`replay`]).
+    pub loop_closure: LoopClosureConfig,
+    /// Whether [`replay`] closes loops in full mode.
+    pub close_loops: bool,
+}
+
+impl Default for SlamConfig {
+    fn default() -> Self {
+        Self {
+            mapper: MapperConfig::default(),
+            sensor: SensorModelConfig::default(),
+            motion: OdometryModelConfig::default(),
+            filter: ParticleFilterConfig::default(),
+            loop_closure: LoopClosureConfig::default(),
+            close_loops: true,
+        }
+    }
 }
 
 /// Why a scan could not be processed. The scan is skipped; SLAM carries on with the next.
@@ -194,6 +212,64 @@ impl Slam {
         }
         self.last = Some((estimate, odom));
         Ok(estimate)
+    }
+}
+
+/// The outcome of [`replay`].
+#[derive(Debug, Clone)]
+pub struct Replay {
+    /// One pose per processed scan, at its last beam.
+    pub estimates: Vec<StampedPose>,
+    /// Scans that could not be processed (no odometry or truth at their time).
+    pub skipped: usize,
+    /// The final map: the filter's, or in full mode with loop closure one rebuilt from the
+    /// corrected poses.
+    pub map: OccupancyGrid,
+    /// Loops closed (0 without loop closure).
+    pub closures: usize,
+}
+
+/// Replays a whole log through SLAM; in full mode then closes loops over the trajectory (when
+/// `config.close_loops`) and rebuilds the map from the corrected poses.
+pub fn replay(
+    scans: &[LidarScan],
+    odometry: &[StampedPose],
+    truth: Option<&[StampedPose]>,
+    mode: SlamMode,
+    config: SlamConfig,
+    map: OccupancyGrid,
+    initial_pose: Pose2,
+) -> Replay {
+    let mut slam = Slam::new(mode, config.clone(), map, initial_pose);
+    let mut processed = Vec::with_capacity(scans.len());
+    for scan in scans {
+        if let Ok(estimate) = slam.process(scan, odometry, truth) {
+            processed.push((scan, estimate));
+        }
+    }
+    let skipped = scans.len() - processed.len();
+    if mode != SlamMode::Full || !config.close_loops {
+        return Replay {
+            estimates: processed.iter().map(|p| p.1).collect(),
+            skipped,
+            map: slam.map,
+            closures: 0,
+        };
+    }
+    let closed = close_loops(&processed, odometry, &config.loop_closure);
+    let mut map = slam.map;
+    map.cells_mut().fill(crate::grid::LOG_ODDS_UNKNOWN);
+    let mapper = Mapper::new(config.mapper);
+    let mut from: Option<StampedPose> = None;
+    for ((scan, _), pose) in processed.iter().zip(&closed.poses) {
+        mapper.update(&mut map, scan, &from.unwrap_or(*pose), pose);
+        from = Some(*pose);
+    }
+    Replay {
+        estimates: closed.poses,
+        skipped,
+        map,
+        closures: closed.closures,
     }
 }
 

@@ -57,11 +57,24 @@ fn invert(m: &Mat3) -> Mat3 {
         return ZERO3;
     }
     let inv = 1.0 / det;
-    let c = |r0: usize, c0: usize, r1: usize, c1: usize| m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0];
+    let c =
+        |r0: usize, c0: usize, r1: usize, c1: usize| m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0];
     [
-        [c(1, 1, 2, 2) * inv, -c(0, 1, 2, 2) * inv, c(0, 1, 1, 2) * inv],
-        [-c(1, 0, 2, 2) * inv, c(0, 0, 2, 2) * inv, -c(0, 0, 1, 2) * inv],
-        [c(1, 0, 2, 1) * inv, -c(0, 0, 2, 1) * inv, c(0, 0, 1, 1) * inv],
+        [
+            c(1, 1, 2, 2) * inv,
+            -c(0, 1, 2, 2) * inv,
+            c(0, 1, 1, 2) * inv,
+        ],
+        [
+            -c(1, 0, 2, 2) * inv,
+            c(0, 0, 2, 2) * inv,
+            -c(0, 0, 1, 2) * inv,
+        ],
+        [
+            c(1, 0, 2, 1) * inv,
+            -c(0, 0, 2, 1) * inv,
+            c(0, 0, 1, 1) * inv,
+        ],
     ]
 }
 
@@ -119,7 +132,11 @@ impl PoseGraph {
             [-rr[1][0], -rr[1][1], d[1]],
             [0.0, 0.0, -1.0],
         ];
-        let b = [[rr[0][0], rr[0][1], 0.0], [rr[1][0], rr[1][1], 0.0], [0.0, 0.0, 1.0]];
+        let b = [
+            [rr[0][0], rr[0][1], 0.0],
+            [rr[1][0], rr[1][1], 0.0],
+            [0.0, 0.0, 1.0],
+        ];
         (a, b)
     }
 
@@ -176,7 +193,13 @@ impl PoseGraph {
 
 /// Solves H x = rhs for the block-sparse symmetric H given by its diagonal blocks and its
 /// upper off-diagonal blocks, with block-Jacobi preconditioning.
-fn conjugate_gradients(diagonal: &[Mat3], off: &[(usize, usize, Mat3)], rhs: &[Vec3], iterations: usize, tolerance: f64) -> Vec<Vec3> {
+fn conjugate_gradients(
+    diagonal: &[Mat3],
+    off: &[(usize, usize, Mat3)],
+    rhs: &[Vec3],
+    iterations: usize,
+    tolerance: f64,
+) -> Vec<Vec3> {
     let n = diagonal.len();
     let multiply = |x: &[Vec3]| -> Vec<Vec3> {
         let mut y: Vec<Vec3> = diagonal.iter().zip(x).map(|(m, v)| mat_vec(m, v)).collect();
@@ -189,9 +212,20 @@ fn conjugate_gradients(diagonal: &[Mat3], off: &[(usize, usize, Mat3)], rhs: &[V
         }
         y
     };
-    let dot = |a: &[Vec3], b: &[Vec3]| -> f64 { a.iter().zip(b).map(|(u, v)| u[0] * v[0] + u[1] * v[1] + u[2] * v[2]).sum() };
+    let dot = |a: &[Vec3], b: &[Vec3]| -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(u, v)| u[0] * v[0] + u[1] * v[1] + u[2] * v[2])
+            .sum()
+    };
     let preconditioner: Vec<Mat3> = diagonal.iter().map(invert).collect();
-    let precondition = |r: &[Vec3]| -> Vec<Vec3> { preconditioner.iter().zip(r).map(|(m, v)| mat_vec(m, v)).collect() };
+    let precondition = |r: &[Vec3]| -> Vec<Vec3> {
+        preconditioner
+            .iter()
+            .zip(r)
+            .map(|(m, v)| mat_vec(m, v))
+            .collect()
+    };
     let mut x = vec![[0.0; 3]; n];
     let mut r = rhs.to_vec();
     let mut z = precondition(&r);

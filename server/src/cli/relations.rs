@@ -28,6 +28,7 @@ impl From<Summary> for MeanStd {
 struct Report {
     relations: usize,
     unmatched: usize,
+    loops_closed: usize,
     trans_m: MeanStd,
     rot_deg: MeanStd,
     wall_s: f64,
@@ -58,7 +59,7 @@ pub fn run(
         0.05,
     )?;
     let result = replay(&log, SlamMode::Full, config, map, initial_pose(&log)?);
-    let error = relations_error(&result.estimates, &relations).with_context(|| {
+    let error = relations_error(&result.replay.estimates, &relations).with_context(|| {
         format!(
             "no relation of {} matches a scan of {}",
             relations_path.display(),
@@ -68,6 +69,7 @@ pub fn run(
     let report = Report {
         relations: error.used,
         unmatched: error.unmatched,
+        loops_closed: result.replay.closures,
         trans_m: error.translation_m.into(),
         rot_deg: error.rotation_deg.into(),
         wall_s: result.wall_s,
@@ -78,7 +80,8 @@ pub fn run(
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "{} relations ({} unmatched): translation {:.4} ± {:.4} m, rotation {:.3} ± {:.3}°",
+            "{} loops closed; {} relations ({} unmatched): translation {:.4} ± {:.4} m, rotation {:.3} ± {:.3}°",
+            report.loops_closed,
             report.relations,
             report.unmatched,
             report.trans_m.mean,

@@ -8,7 +8,7 @@ use robot_core::geometry::{Point2, Pose2};
 use robot_core::grid::OccupancyGrid;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
 use robot_core::scan::{pose_at, StampedPose};
-use robot_core::slam::{Slam, SlamConfig, SlamMode};
+use robot_core::slam::{self, SlamConfig, SlamMode};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -38,14 +38,10 @@ pub struct SlamArgs {
     pub json: bool,
 }
 
-/// The outcome of replaying a log.
-pub struct Replay {
-    /// One estimate per processed scan.
-    pub estimates: Vec<StampedPose>,
-    /// Scans that could not be processed (no odometry or truth at their time).
-    pub skipped: usize,
-    /// The final map.
-    pub map: OccupancyGrid,
+/// The outcome of replaying a log, with its timing.
+pub struct TimedReplay {
+    /// What SLAM produced.
+    pub replay: slam::Replay,
     /// Time spent in SLAM, seconds.
     pub wall_s: f64,
     /// Time the log's scans span, seconds.
@@ -102,32 +98,22 @@ pub fn grid_around(
     Ok(OccupancyGrid::new(width, height, resolution_m, origin)?)
 }
 
-/// Runs SLAM over every scan of `log`.
+/// Runs SLAM over every scan of `log` (with loop closure in full mode), timed.
 pub fn replay(
     log: &RobotLog,
     mode: SlamMode,
     config: SlamConfig,
     map: OccupancyGrid,
     initial: Pose2,
-) -> Replay {
+) -> TimedReplay {
     let truth = (!log.truth.is_empty()).then_some(log.truth.as_slice());
-    let mut slam = Slam::new(mode, config, map, initial);
-    let mut estimates = Vec::with_capacity(log.scans.len());
-    let mut skipped = 0;
     let started = Instant::now();
-    for scan in &log.scans {
-        match slam.process(scan, &log.odometry, truth) {
-            Ok(estimate) => estimates.push(estimate),
-            Err(_) => skipped += 1,
-        }
-    }
+    let replay = slam::replay(&log.scans, &log.odometry, truth, mode, config, map, initial);
     let wall_s = started.elapsed().as_secs_f64();
     let first = log.scans.first().map_or(0, |s| s.time_span_us().0);
     let last = log.scans.last().map_or(0, |s| s.time_span_us().1);
-    Replay {
-        estimates,
-        skipped,
-        map: slam.map().clone(),
+    TimedReplay {
+        replay,
         wall_s,
         data_s: (last - first) as f64 * 1e-6,
     }
@@ -161,6 +147,7 @@ struct Report {
     mode: &'static str,
     scans: usize,
     skipped: usize,
+    loops_closed: usize,
     rms_m: Option<Rms>,
     std_m: Option<Xy>,
     rms_theta_rad: Option<f64>,
@@ -199,18 +186,18 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     }
     let initial = initial_pose(&log)?;
     let result = replay(&log, args.mode, config, map, initial);
-    let error = trajectory_error(&result.estimates, &log.truth);
+    let error = trajectory_error(&result.replay.estimates, &log.truth);
     // Agreement within one cell, after the best shift of up to two cells.
     let agreement = match &args.compare_map {
-        Some(path) => map_agreement(&result.map, &read_map(path)?, 0.05, 2),
+        Some(path) => map_agreement(&result.replay.map, &read_map(path)?, 0.05, 2),
         None => None,
     };
     if let Some(path) = &args.out_map {
-        write_map(path, &result.map)?;
+        write_map(path, &result.replay.map)?;
     }
     if let Some(path) = &args.out_poses {
         let mut text = String::from("# time_us x_m y_m theta_rad\n");
-        for e in &result.estimates {
+        for e in &result.replay.estimates {
             let _ = writeln!(
                 text,
                 "{} {:.6} {:.6} {:.6}",
@@ -221,8 +208,9 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     }
     let report = Report {
         mode: args.mode.name(),
-        scans: result.estimates.len(),
-        skipped: result.skipped,
+        scans: result.replay.estimates.len(),
+        skipped: result.replay.skipped,
+        loops_closed: result.replay.closures,
         rms_m: error.map(|e| Rms {
             x: e.rms_x_m,
             y: e.rms_y_m,
@@ -248,7 +236,10 @@ pub fn run(args: SlamArgs) -> Result<bool> {
 }
 
 fn print_table(r: &Report, error: Option<&TrajectoryError>) {
-    println!("mode {}: {} scans ({} skipped)", r.mode, r.scans, r.skipped);
+    println!(
+        "mode {}: {} scans ({} skipped), {} loops closed",
+        r.mode, r.scans, r.skipped, r.loops_closed
+    );
     match error {
         Some(e) => {
             println!("error vs truth over {} poses:", e.compared);
