@@ -120,6 +120,33 @@ impl OccupancyGrid {
         })
     }
 
+    /// An unknown grid covering `points` with `margin_m` around them.
+    pub fn around(
+        points: impl IntoIterator<Item = Point2>,
+        margin_m: f64,
+        resolution_m: f64,
+    ) -> Result<Self, GridError> {
+        let (mut lo, mut hi) = (
+            Point2::new(f64::MAX, f64::MAX),
+            Point2::new(f64::MIN, f64::MIN),
+        );
+        for p in points {
+            lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
+            hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
+        }
+        if lo.x > hi.x {
+            (lo, hi) = (Point2::default(), Point2::default());
+        }
+        let cells =
+            |extent: f64| ((extent + 2.0 * margin_m) / resolution_m).ceil().max(1.0) as usize;
+        Self::new(
+            cells(hi.x - lo.x),
+            cells(hi.y - lo.y),
+            resolution_m,
+            Point2::new(lo.x - margin_m, lo.y - margin_m),
+        )
+    }
+
     /// A grid from its cells, row-major with row 0 the lowest y.
     pub fn from_cells(
         width: usize,
@@ -301,6 +328,21 @@ mod tests {
         assert!(!g.contains(g.cell_of(Point2::new(f64::NEG_INFINITY, 0.0))));
         assert!(!g.contains(g.cell_of(Point2::new(f64::NAN, 0.0))));
         assert!(!g.contains(g.cell_of(Point2::new(0.0, f64::NAN))));
+    }
+
+    #[test]
+    fn around_covers_the_points_with_the_margin() {
+        let g = OccupancyGrid::around([Point2::new(1.0, -2.0), Point2::new(3.0, 0.5)], 1.0, 0.5)
+            .expect("grid");
+        assert_eq!(
+            (g.width(), g.height(), g.origin()),
+            (8, 9, Point2::new(0.0, -3.0))
+        );
+        assert!(g.contains(g.cell_of(Point2::new(3.9, 1.4))));
+        assert_eq!(
+            OccupancyGrid::around([], 1.0, 0.5).map(|g| g.width()),
+            Ok(4)
+        );
     }
 
     #[test]

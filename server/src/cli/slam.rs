@@ -4,7 +4,7 @@
 use crate::files::{read_bytes, read_map, write_atomically};
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{map_agreement, trajectory_error, MapAgreement, TrajectoryError};
-use robot_core::geometry::{Point2, Pose2};
+use robot_core::geometry::Pose2;
 use robot_core::grid::OccupancyGrid;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
 use robot_core::scan::{pose_at, StampedPose};
@@ -84,18 +84,11 @@ pub fn grid_around(
     reach_m: f64,
     resolution_m: f64,
 ) -> Result<OccupancyGrid> {
-    let (mut lo, mut hi) = (
-        Point2::new(f64::MAX, f64::MAX),
-        Point2::new(f64::MIN, f64::MIN),
-    );
-    for p in trajectory {
-        lo = Point2::new(lo.x.min(p.pose.x), lo.y.min(p.pose.y));
-        hi = Point2::new(hi.x.max(p.pose.x), hi.y.max(p.pose.y));
-    }
-    let origin = Point2::new(lo.x - reach_m, lo.y - reach_m);
-    let width = ((hi.x - lo.x + 2.0 * reach_m) / resolution_m).ceil() as usize;
-    let height = ((hi.y - lo.y + 2.0 * reach_m) / resolution_m).ceil() as usize;
-    Ok(OccupancyGrid::new(width, height, resolution_m, origin)?)
+    Ok(OccupancyGrid::around(
+        trajectory.iter().map(|p| p.pose.position()),
+        reach_m,
+        resolution_m,
+    )?)
 }
 
 /// Runs SLAM over every scan of `log` (with loop closure in full mode), timed.
