@@ -88,6 +88,8 @@ impl Mapper {
     }
 
     /// Lowers the cells from the robot to the end of the ray; raises the end cell on a hit.
+    /// The ray is first clipped to the grid, so its cost is bounded by the grid's size and a
+    /// ray that leaves the grid marks no hit.
     fn cast(
         &self,
         grid: &mut OccupancyGrid,
@@ -97,11 +99,15 @@ impl Mapper {
         hit: bool,
     ) {
         let direction = pose.theta + angle_rad;
+        let start = pose.position();
         let end = Point2::new(
-            pose.x + length_m * direction.cos(),
-            pose.y + length_m * direction.sin(),
+            start.x + length_m * direction.cos(),
+            start.y + length_m * direction.sin(),
         );
-        let (start_cell, end_cell) = (grid.cell_of(pose.position()), grid.cell_of(end));
+        let Some((start, end, end_inside)) = clip_to_grid(grid, start, end) else {
+            return;
+        };
+        let (start_cell, end_cell) = (grid.cell_of(start), grid.cell_of(end));
         let (k_hit, k_miss) = (self.config.k_hit, self.config.k_miss);
         for cell in bresenham(start_cell, end_cell) {
             if cell == end_cell {
@@ -114,13 +120,52 @@ impl Mapper {
         }
         if let Some(i) = grid.index(end_cell) {
             let v = &mut grid.cells_mut()[i];
-            *v = if hit {
+            *v = if hit && end_inside {
                 v.saturating_add(k_hit)
             } else {
                 v.saturating_sub(k_miss).max(LOG_ODDS_FREE_MIN)
             };
         }
     }
+}
+
+/// Clips the segment to the grid's rectangle (Liang–Barsky), a hair inside its far edges so
+/// both ends fall in cells of the grid. `None` when nothing of it is inside (or it is not
+/// finite); else the clipped ends and whether the end was inside to begin with.
+fn clip_to_grid(grid: &OccupancyGrid, a: Point2, b: Point2) -> Option<(Point2, Point2, bool)> {
+    if !a.is_finite() || !b.is_finite() {
+        return None;
+    }
+    let inset = grid.resolution_m() * 1e-6;
+    let (lo_x, lo_y) = (grid.origin().x, grid.origin().y);
+    let hi_x = lo_x + grid.width() as f64 * grid.resolution_m() - inset;
+    let hi_y = lo_y + grid.height() as f64 * grid.resolution_m() - inset;
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, a.x - lo_x),
+        (dx, hi_x - a.x),
+        (-dy, a.y - lo_y),
+        (dy, hi_y - a.y),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let t = q / p;
+            if p < 0.0 {
+                t0 = t0.max(t);
+            } else {
+                t1 = t1.min(t);
+            }
+        }
+    }
+    if t0 > t1 {
+        return None;
+    }
+    let at = |t: f64| Point2::new(a.x + t * dx, a.y + t * dy);
+    Some((at(t0), at(t1), t1 >= 1.0))
 }
 
 #[cfg(test)]
@@ -227,6 +272,48 @@ mod tests {
         assert_eq!(g.get(g.cell_of(Point2::new(1.05, 0.05))), Some(3));
         assert_eq!(g.get(g.cell_of(Point2::new(1.05, 0.55))), Some(3));
         assert_eq!(g.get(g.cell_of(Point2::new(1.05, 1.05))), Some(0));
+    }
+
+    #[test]
+    fn absurd_beams_and_poses_cost_nothing_and_change_nothing_outside() {
+        let mut g = grid();
+        let mapper = Mapper::new(MapperConfig {
+            max_range_m: f32::MAX,
+            ..MapperConfig::default()
+        });
+        let beams = [
+            (f32::NAN, 0.0),
+            (1.0, f32::NAN),
+            (1e30, 0.0),
+            (f32::INFINITY, 1.0),
+        ];
+        let (a, b) = still(Pose2::new(0.05, 0.05, 0.0));
+        mapper.update(&mut g, &scan(&beams), &a, &b);
+        // The 1e30 beam and the no-return NaN one both run along +x: cut at the grid's edge,
+        // cleared, no hit.
+        assert_eq!(g.get(Cell::new(99, 50)), Some(-2));
+        assert!(g.cells().iter().all(|&v| v <= 0));
+        let before = g.clone();
+        for pose in [
+            Pose2::new(1e300, 0.0, 0.0),
+            Pose2::new(f64::NAN, 0.0, 0.0),
+            Pose2::new(-1e18, 3e18, 1.0),
+        ] {
+            let (a, b) = still(pose);
+            mapper.update(&mut g, &scan(&[(1.0, 0.0), (5.0, 2.0)]), &a, &b);
+        }
+        assert_eq!(g, before);
+    }
+
+    #[test]
+    fn a_ray_from_outside_marks_the_cells_it_crosses() {
+        let mut g = grid();
+        let mapper = Mapper::new(MapperConfig::default());
+        let (a, b) = still(Pose2::new(-6.0, 0.05, 0.0));
+        mapper.update(&mut g, &scan(&[(2.0, 0.0)]), &a, &b);
+        assert_eq!(g.get(Cell::new(0, 50)), Some(-1));
+        assert_eq!(g.get(Cell::new(9, 50)), Some(-1));
+        assert_eq!(g.get(Cell::new(10, 50)), Some(3));
     }
 
     #[test]
