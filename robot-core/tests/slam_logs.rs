@@ -5,7 +5,7 @@ use robot_core::eval::{map_agreement, parse_relations, relations_error, trajecto
 use robot_core::grid::OccupancyGrid;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
 use robot_core::scan::pose_at;
-use robot_core::slam::{replay, Replay, SlamConfig, SlamMode};
+use robot_core::slam::{replay, Replay, SlamConfig, SlamMode, Start};
 use std::path::PathBuf;
 
 fn data(path: &str) -> PathBuf {
@@ -40,7 +40,7 @@ fn run(log: &RobotLog, mode: SlamMode, map: OccupancyGrid) -> Replay {
         mode,
         SlamConfig::default(),
         map,
-        start,
+        Start::At(start),
     )
 }
 
@@ -66,6 +66,25 @@ fn convex_log_full_slam_and_localization_meet_the_targets() {
         "localization {}",
         rms(&log, &localized)
     );
+}
+
+#[test]
+fn convex_log_global_localization_finds_the_robot() {
+    let name = "sweep_convex_10mx10m_5cm";
+    let (log, map) = (sweep_log(name), staff_map(name));
+    let mut config = SlamConfig::default();
+    config.filter.particles = 5000;
+    let global = replay(
+        &log.scans,
+        &log.odometry,
+        Some(&log.truth),
+        SlamMode::LocalizationOnly,
+        config,
+        map,
+        Start::Global,
+    );
+    let error = trajectory_error(&global.estimates[5..], &log.truth).expect("overlap");
+    assert!(error.max_pos_m < 0.05, "after the burn-in: {error:?}");
 }
 
 /// The drive-square log's truth arrives in bursts (stamps up to 1.6 s late); even re-timed at
@@ -111,7 +130,7 @@ fn mit_csail_start_beats_odometry_on_the_relations() {
             mode,
             SlamConfig::default(),
             map.clone(),
-            start,
+            Start::At(start),
         )
     };
     let (slam, odometry) = (run(SlamMode::Full), run(SlamMode::ActionOnly));

@@ -54,6 +54,10 @@ enum Command {
         /// Write the poses here (`time_us x y theta` lines).
         #[arg(long)]
         out_poses: Option<PathBuf>,
+        /// Localize globally on --map (particles over all free space) instead of starting at
+        /// the truth.
+        #[arg(long)]
+        global: bool,
         /// Compare the built map with this one (occupied-cell precision, recall, F1).
         #[arg(long)]
         compare_map: Option<PathBuf>,
@@ -150,6 +154,7 @@ fn main() -> ExitCode {
             particles,
             out_map,
             out_poses,
+            global,
             compare_map,
             keep_truth_stamps,
             json,
@@ -161,6 +166,7 @@ fn main() -> ExitCode {
             particles: particles.map(|n| n as usize),
             out_map,
             out_poses,
+            global,
             compare_map,
             keep_truth_stamps,
             json,

@@ -101,6 +101,8 @@ pub struct Slam {
     mapper: Mapper,
     motion: OdometryModel,
     initial_pose: Pose2,
+    /// Whether the particles were spread over the map instead of around `initial_pose`.
+    global: bool,
     /// The last estimate and the odometry pose at its time.
     last: Option<(StampedPose, Pose2)>,
 }
@@ -128,6 +130,7 @@ impl Slam {
             field,
             filter,
             initial_pose,
+            global: false,
             last: None,
         }
     }
@@ -155,6 +158,7 @@ impl Slam {
     /// Starts global localization over the free space of the current map.
     pub fn localize_globally(&mut self) {
         self.filter.initialize_global(&self.map);
+        self.global = true;
     }
 
     /// Processes one scan. `odometry` is the time-sorted odometry trajectory (it must cover the
@@ -172,13 +176,16 @@ impl Slam {
         if self.mode == SlamMode::MappingOnly && truth_now.is_none() {
             return Err(SlamError::NoTruth(time_us));
         }
+        let localizing = matches!(self.mode, SlamMode::LocalizationOnly | SlamMode::Full);
         let pose = match (self.last, self.mode) {
             (_, SlamMode::MappingOnly) => truth_now.unwrap_or(self.initial_pose),
-            (None, _) => self.initial_pose,
+            // A global start weighs the very first scan; a known one just takes the pose.
+            (None, _) if !(localizing && self.global) => self.initial_pose,
             (Some((_, last_odom)), SlamMode::ActionOnly) => {
                 self.filter.predict(last_odom, odom, &self.motion)
             }
-            (Some((_, last_odom)), SlamMode::LocalizationOnly | SlamMode::Full) => {
+            (last, _) => {
+                let last_odom = last.map_or(odom, |(_, o)| o);
                 let c = &self.config.sensor;
                 let prepared = PreparedScan::new(
                     scan,
@@ -215,6 +222,15 @@ impl Slam {
     }
 }
 
+/// Where a replay starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Start {
+    /// At a known pose.
+    At(Pose2),
+    /// Anywhere in the map's free space (global localization).
+    Global,
+}
+
 /// The outcome of [`replay`].
 #[derive(Debug, Clone)]
 pub struct Replay {
@@ -238,9 +254,16 @@ pub fn replay(
     mode: SlamMode,
     config: SlamConfig,
     map: OccupancyGrid,
-    initial_pose: Pose2,
+    start: Start,
 ) -> Replay {
+    let initial_pose = match start {
+        Start::At(pose) => pose,
+        Start::Global => Pose2::default(),
+    };
     let mut slam = Slam::new(mode, config.clone(), map, initial_pose);
+    if start == Start::Global {
+        slam.localize_globally();
+    }
     let mut processed = Vec::with_capacity(scans.len());
     for scan in scans {
         if let Ok(estimate) = slam.process(scan, odometry, truth) {

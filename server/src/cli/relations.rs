@@ -5,7 +5,7 @@ use super::slam::{grid_around, initial_pose, load_log, replay};
 use crate::files::read_text;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{parse_relations, relations_error, Summary};
-use robot_core::slam::{SlamConfig, SlamMode};
+use robot_core::slam::{SlamConfig, SlamMode, Start};
 use serde::Serialize;
 use std::path::Path;
 
@@ -58,7 +58,13 @@ pub fn run(
         f64::from(config.mapper.max_range_m) + 1.0,
         0.05,
     )?;
-    let result = replay(&log, SlamMode::Full, config, map, initial_pose(&log)?);
+    let result = replay(
+        &log,
+        SlamMode::Full,
+        config,
+        map,
+        Start::At(initial_pose(&log)?),
+    );
     let error = relations_error(&result.replay.estimates, &relations).with_context(|| {
         format!(
             "no relation of {} matches a scan of {}",

@@ -8,7 +8,7 @@ use robot_core::geometry::Pose2;
 use robot_core::grid::OccupancyGrid;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
 use robot_core::scan::{pose_at, StampedPose};
-use robot_core::slam::{self, SlamConfig, SlamMode};
+use robot_core::slam::{self, SlamConfig, SlamMode, Start};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -30,6 +30,8 @@ pub struct SlamArgs {
     pub out_map: Option<PathBuf>,
     /// Where to write the poses (`time_us x y theta` lines).
     pub out_poses: Option<PathBuf>,
+    /// Start by global localization on the given map instead of at the truth.
+    pub global: bool,
     /// A reference map to compare the built map with (occupied-cell F1).
     pub compare_map: Option<PathBuf>,
     /// Keep the truth's own stamps instead of re-timing it at its constant rate.
@@ -97,11 +99,11 @@ pub fn replay(
     mode: SlamMode,
     config: SlamConfig,
     map: OccupancyGrid,
-    initial: Pose2,
+    start: Start,
 ) -> TimedReplay {
     let truth = (!log.truth.is_empty()).then_some(log.truth.as_slice());
     let started = Instant::now();
-    let replay = slam::replay(&log.scans, &log.odometry, truth, mode, config, map, initial);
+    let replay = slam::replay(&log.scans, &log.odometry, truth, mode, config, map, start);
     let wall_s = started.elapsed().as_secs_f64();
     let first = log.scans.first().map_or(0, |s| s.time_span_us().0);
     let last = log.scans.last().map_or(0, |s| s.time_span_us().1);
@@ -177,8 +179,16 @@ pub fn run(args: SlamArgs) -> Result<bool> {
             args.truth
         );
     }
+    if args.global && args.map.is_none() {
+        bail!("--global needs --map FILE to localize on");
+    }
     let initial = initial_pose(&log)?;
-    let result = replay(&log, args.mode, config, map, initial);
+    let start = if args.global {
+        Start::Global
+    } else {
+        Start::At(initial)
+    };
+    let result = replay(&log, args.mode, config, map, start);
     let error = trajectory_error(&result.replay.estimates, &log.truth);
     // Agreement within one cell, after the best shift of up to two cells.
     let agreement = match &args.compare_map {
