@@ -41,6 +41,8 @@ pub struct LoopClosureConfig {
     pub max_range_m: f32,
     /// A closure that raises the graph's χ² by more than this after optimisation is undone.
     pub max_chi2_increase: f64,
+    /// Scale of the Cauchy kernel on closure edges (`None`: plain least squares).
+    pub closure_robust_scale: Option<f64>,
 }
 
 impl Default for LoopClosureConfig {
@@ -59,6 +61,7 @@ impl Default for LoopClosureConfig {
             ambiguity_radius_m: 0.5,
             max_range_m: 20.0,
             max_chi2_increase: 100.0,
+            closure_robust_scale: Some(3.0),
         }
     }
 }
@@ -135,6 +138,7 @@ pub fn close_loops(
             to: i,
             measurement: motion,
             information: motion_information(motion),
+            robust_scale: None,
         });
         if i % config.attempt_every.max(1) != 0 {
             continue;
@@ -168,6 +172,7 @@ pub fn close_loops(
             to: i,
             measurement: graph.nodes[j].between(matched),
             information: [400.0, 400.0, 2500.0],
+            robust_scale: config.closure_robust_scale,
         });
         graph.optimize(10);
         // A closure the rest of the graph cannot agree with is a false match: undo it.

@@ -15,6 +15,10 @@ pub struct Edge {
     pub measurement: Pose2,
     /// Inverse variances of x, y (metres⁻²) and heading (rad⁻²).
     pub information: [f64; 3],
+    /// The scale of a Cauchy kernel on this edge's χ², or `None` for plain least squares: an
+    /// edge that disagrees with the rest by many σ then pulls less (loop closures that may be
+    /// false matches).
+    pub robust_scale: Option<f64>,
 }
 
 type Mat3 = [[f64; 3]; 3];
@@ -96,13 +100,16 @@ impl PoseGraph {
         [r.x, r.y, wrap_angle(r.theta)]
     }
 
-    /// The weighted squared error Σ eᵀ Ω e.
+    /// The weighted squared error Σ eᵀ Ω e (through the Cauchy kernel ρ(s) = c² ln(1 + s/c²)
+    /// on robust edges).
     pub fn chi2(&self) -> f64 {
         self.edges
             .iter()
             .map(|e| {
                 let r = self.residual(e);
-                (0..3).map(|k| e.information[k] * r[k] * r[k]).sum::<f64>()
+                let s = (0..3).map(|k| e.information[k] * r[k] * r[k]).sum::<f64>();
+                e.robust_scale
+                    .map_or(s, |c| c * c * (1.0 + s / (c * c)).ln())
             })
             .sum()
     }
@@ -155,7 +162,10 @@ impl PoseGraph {
             for e in &self.edges {
                 let r = self.residual(e);
                 let (ja, jb) = self.jacobians(e);
-                let w = e.information;
+                // Iteratively reweighted: the Cauchy kernel's weight at the current residual.
+                let chi2: f64 = (0..3).map(|k| e.information[k] * r[k] * r[k]).sum();
+                let weight = e.robust_scale.map_or(1.0, |c| 1.0 / (1.0 + chi2 / (c * c)));
+                let w = e.information.map(|i| i * weight);
                 add(&mut diagonal[e.from], &at_w_b(&ja, &w, &ja));
                 add(&mut diagonal[e.to], &at_w_b(&jb, &w, &jb));
                 off.push((e.from, e.to, at_w_b(&ja, &w, &jb)));
@@ -293,6 +303,7 @@ mod tests {
                 to: k,
                 measurement: odometry,
                 information: [100.0, 100.0, 400.0],
+                robust_scale: None,
             });
         }
         let drift = graph.nodes[39].position().distance_to(truth[39].position());
@@ -302,6 +313,7 @@ mod tests {
             to: 39,
             measurement: truth[0].between(truth[39]),
             information: [1e4, 1e4, 1e4],
+            robust_scale: None,
         });
         let before = graph.chi2();
         let after = graph.optimize(20);
