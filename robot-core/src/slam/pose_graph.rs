@@ -275,6 +275,39 @@ fn conjugate_gradients(
 mod tests {
     use super::*;
 
+    /// A straight drive with exact odometry and one wrong closure claiming the end is back at
+    /// the start: least squares bends the path towards it, the Cauchy kernel barely does.
+    #[test]
+    fn a_robust_kernel_resists_a_false_closure() {
+        let run = |robust_scale: Option<f64>| {
+            let mut graph = PoseGraph::default();
+            for k in 0..20 {
+                graph.nodes.push(Pose2::new(k as f64 * 0.5, 0.0, 0.0));
+                if k > 0 {
+                    graph.edges.push(Edge {
+                        from: k - 1,
+                        to: k,
+                        measurement: Pose2::new(0.5, 0.0, 0.0),
+                        information: [100.0, 100.0, 400.0],
+                        robust_scale: None,
+                    });
+                }
+            }
+            graph.edges.push(Edge {
+                from: 0,
+                to: 19,
+                measurement: Pose2::new(0.0, 0.0, 0.0),
+                information: [400.0, 400.0, 2500.0],
+                robust_scale,
+            });
+            graph.optimize(30);
+            graph.nodes[19].x
+        };
+        let (plain, robust) = (run(None), run(Some(3.0)));
+        assert!(plain < 5.0, "least squares should give way: {plain}");
+        assert!(robust > 9.0, "the kernel should hold the path: {robust}");
+    }
+
     /// A square loop driven with odometry that turns 5 % too little, closed by one edge.
     #[test]
     fn a_loop_closure_pulls_a_drifting_square_shut() {
