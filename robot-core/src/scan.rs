@@ -54,7 +54,9 @@ pub fn interpolate(a: &StampedPose, b: &StampedPose, time_us: i64) -> Pose2 {
     if b.time_us <= a.time_us {
         return b.pose;
     }
-    let t = ((time_us - a.time_us) as f64 / (b.time_us - a.time_us) as f64).clamp(0.0, 1.0);
+    // In i128: log stamps can be anything, and their differences must not overflow.
+    let span = i128::from(b.time_us) - i128::from(a.time_us);
+    let t = ((i128::from(time_us) - i128::from(a.time_us)) as f64 / span as f64).clamp(0.0, 1.0);
     let dtheta = crate::geometry::wrap_angle(b.pose.theta - a.pose.theta);
     Pose2::new(
         a.pose.x + t * (b.pose.x - a.pose.x),

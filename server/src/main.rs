@@ -87,9 +87,10 @@ enum Command {
         #[arg(
             long,
             value_delimiter = ',',
-            default_value = "100,500,1000,4000,5000,10000"
+            default_value = "100,500,1000,4000,5000,10000",
+            value_parser = clap::value_parser!(u32).range(1..=1_000_000)
         )]
-        particles: Vec<usize>,
+        particles: Vec<u32>,
         /// Worker threads for the sensor model.
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
         threads: u32,
@@ -183,7 +184,10 @@ fn main() -> ExitCode {
             log,
             map,
             json,
-        } => cli::pf_bench::run(&log, &map, &particles, threads as usize, json),
+        } => {
+            let counts: Vec<usize> = particles.iter().map(|&n| n as usize).collect();
+            cli::pf_bench::run(&log, &map, &counts, threads as usize, json)
+        }
     };
     match outcome {
         Ok(true) => ExitCode::SUCCESS,

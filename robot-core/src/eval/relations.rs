@@ -88,10 +88,10 @@ pub fn relations_error(
     relations: &[Relation],
 ) -> Option<RelationsError> {
     let find = |t: i64, tolerance: i64| {
-        let i = estimates.partition_point(|e| e.time_us < t - tolerance);
+        let i = estimates.partition_point(|e| e.time_us < t.saturating_sub(tolerance));
         estimates
             .get(i)
-            .filter(|e| (e.time_us - t).abs() <= tolerance)
+            .filter(|e| e.time_us.abs_diff(t) <= tolerance.unsigned_abs())
             .map(|e| e.pose)
     };
     let (mut translation, mut rotation, mut unmatched) = (Vec::new(), Vec::new(), 0);

@@ -1,6 +1,7 @@
-//! The odometry action model (Thrun et al., Probabilistic Robotics §5.4): the motion between
-//! two odometry poses as rotation–translation–rotation, each perturbed by Gaussian noise whose
-//! variance grows with the motion.
+//! The odometry action model: the motion between two odometry poses as rotation–translation–
+//! rotation (Thrun et al., Probabilistic Robotics §5.4), each part perturbed by Gaussian noise
+//! in the course's simplified form — its variance grows with that part alone
+//! (σ_rot = √(k1·|δrot|), σ_trans = √(k2·|δtrans|)), without Thrun's cross terms.
 
 use crate::geometry::{wrap_angle, Pose2};
 use rand::Rng;

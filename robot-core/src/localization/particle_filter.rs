@@ -24,7 +24,7 @@ pub struct ParticleFilterConfig {
     pub initial_sigma_xy_m: f64,
     /// σ of the initial cloud's heading, radians.
     pub initial_sigma_theta_rad: f64,
-    /// Scans without motion after a global initialisation (sensor updates only).
+    /// Updates after a global initialisation that always resample and jitter.
     pub burn_in_scans: usize,
     /// Inject random particles when the recent likelihood drops (augmented MCL).
     pub augmented: bool,
@@ -131,7 +131,8 @@ impl ParticleFilter {
     }
 
     /// Spreads the particles uniformly over the free cells of `grid` (global localization);
-    /// the next `burn_in_scans` updates weigh and resample without moving them.
+    /// the next `burn_in_scans` updates (the robot meant to stand still) resample every time
+    /// and jitter the copies, so the cloud can condense with no motion to spread it.
     pub fn initialize_global(&mut self, grid: &OccupancyGrid) {
         self.remember_free_space(grid);
         let uniform = -(self.particles.len() as f64).ln();
@@ -178,12 +179,9 @@ impl ParticleFilter {
         sensor: &S,
     ) -> Pose2 {
         let burning_in = self.burn_in_left > 0;
-        if burning_in {
-            self.burn_in_left -= 1;
-        } else {
-            for p in &mut self.particles {
-                p.pose = motion.sample(p.pose, from, to, &mut self.rng);
-            }
+        self.burn_in_left = self.burn_in_left.saturating_sub(1);
+        for p in &mut self.particles {
+            p.pose = motion.sample(p.pose, from, to, &mut self.rng);
         }
         self.weigh(scan, sensor);
         if burning_in

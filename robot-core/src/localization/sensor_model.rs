@@ -282,7 +282,8 @@ impl SensorModel for EndpointModel<'_> {
                 0.5 * odds_at(-1.0).max(odds_at(1.0))
             };
         }
-        // The course weights particles by the score itself; in log space that is its log.
+        // The course weights particles by the score itself; here the score is raised to
+        // beam_weight × rays, as sharp as the likelihood field.
         (1.0 + score).ln() * self.beam_weight * scan.rays.len().max(1) as f64
     }
 }

@@ -250,8 +250,8 @@ fn spread_beams(scans: &mut [LidarScan]) {
     let times: Vec<i64> = scans.iter().map(|s| s.time_us).collect();
     for (i, scan) in scans.iter_mut().enumerate() {
         let interval = match (i.checked_sub(1).map(|j| times[j]), times.get(i + 1)) {
-            (Some(before), _) => scan.time_us - before,
-            (None, Some(&after)) => after - scan.time_us,
+            (Some(before), _) => scan.time_us.saturating_sub(before),
+            (None, Some(&after)) => after.saturating_sub(scan.time_us),
             (None, None) => 0,
         };
         if !ROTATION_US.contains(&interval) {
@@ -259,7 +259,8 @@ fn spread_beams(scans: &mut [LidarScan]) {
         }
         let n = scan.beams.len() as i64;
         for (k, beam) in scan.beams.iter_mut().enumerate() {
-            beam.time_us = scan.time_us - interval + interval * (k as i64 + 1) / n;
+            let offset = interval - interval * (k as i64 + 1) / n;
+            beam.time_us = scan.time_us.saturating_sub(offset);
         }
     }
 }
@@ -295,16 +296,65 @@ pub fn read_carmen(bytes: &[u8]) -> Result<RobotLog, LogError> {
 /// CARMEN text otherwise.
 pub fn read_log(bytes: &[u8], lcm_channels: &LcmChannels) -> Result<RobotLog, LogError> {
     let bytes = decompress_if_gzip(bytes)?;
-    if bytes.starts_with(&lcm::SYNC.to_be_bytes()) {
-        read_lcm(&bytes, lcm_channels)
+    let mut log = if bytes.starts_with(&lcm::SYNC.to_be_bytes()) {
+        read_lcm(&bytes, lcm_channels)?
     } else {
-        read_carmen(&bytes)
+        read_carmen(&bytes)?
+    };
+    log.drop_unusable_poses();
+    Ok(log)
+}
+
+/// Poses farther out than this are taken for corrupt data, metres.
+const MAX_COORDINATE_M: f64 = 1e6;
+
+impl RobotLog {
+    /// Drops odometry and truth poses that are not finite or lie absurdly far out (corrupt
+    /// data), with a warning: one such pose would otherwise poison every estimate after it.
+    pub fn drop_unusable_poses(&mut self) {
+        let usable = |p: &StampedPose| {
+            let q = p.pose;
+            q.x.is_finite()
+                && q.y.is_finite()
+                && q.theta.is_finite()
+                && q.x.abs().max(q.y.abs()) <= MAX_COORDINATE_M
+        };
+        for (what, poses) in [("odometry", &mut self.odometry), ("truth", &mut self.truth)] {
+            let before = poses.len();
+            poses.retain(usable);
+            if poses.len() < before {
+                self.warnings.push(format!(
+                    "dropped {} {what} poses that are not finite or lie beyond {MAX_COORDINATE_M} m",
+                    before - poses.len()
+                ));
+            }
+        }
     }
 }
 
 #[cfg(test)]
 mod retiming_tests {
     use super::*;
+
+    #[test]
+    fn corrupt_poses_are_dropped_with_a_warning() {
+        let mut log = RobotLog::default();
+        for (x, theta) in [
+            (0.0, 0.0),
+            (f64::NAN, 0.0),
+            (1e300, 0.0),
+            (1.0, f64::INFINITY),
+            (2.0, 0.5),
+        ] {
+            log.odometry.push(StampedPose {
+                time_us: 0,
+                pose: Pose2 { x, y: 0.0, theta },
+            });
+        }
+        log.drop_unusable_poses();
+        assert_eq!(log.odometry.len(), 2);
+        assert_eq!(log.warnings.len(), 1);
+    }
 
     fn scan(time_us: i64, beams: usize) -> LidarScan {
         LidarScan {

@@ -1,6 +1,7 @@
-//! Mapping: ray traversal and the log-odds occupancy mapper.
+//! Mapping: the log-odds occupancy mapper and its ray traversal (Bresenham; divide-and-step
+//! kept for the comparison test).
 
 pub mod mapper;
-pub mod rays;
+mod rays;
 
 pub use mapper::{Mapper, MapperConfig};

@@ -1,12 +1,11 @@
 //! Ray traversal over grid cells: Bresenham's line, and the divide-and-step sampling it is
 //! compared with (samples every half cell; it can skip a cell or visit one twice).
 
-use crate::geometry::Point2;
-use crate::grid::{Cell, OccupancyGrid};
+use crate::grid::Cell;
 
 /// The cells of Bresenham's line from `from` to `to`, both included: an 8-connected line that
-/// visits each cell once.
-pub fn bresenham(from: Cell, to: Cell) -> Bresenham {
+/// visits each cell once. The ends must be cells of one grid (callers clip rays first).
+pub(crate) fn bresenham(from: Cell, to: Cell) -> Bresenham {
     let (dx, dy) = ((to.x - from.x).abs(), -(to.y - from.y).abs());
     Bresenham {
         at: from,
@@ -22,7 +21,7 @@ pub fn bresenham(from: Cell, to: Cell) -> Bresenham {
 
 /// Iterator of [`bresenham`].
 #[derive(Debug, Clone)]
-pub struct Bresenham {
+pub(crate) struct Bresenham {
     at: Cell,
     to: Cell,
     dx: i64,
@@ -58,62 +57,64 @@ impl Iterator for Bresenham {
     }
 }
 
-/// The cells hit by samples every `step_cells` cells along the segment `from`→`to` (map frame),
-/// the end point included: what a divide-and-step ray caster visits, repeats and all.
-pub fn divide_and_step(
-    grid: &OccupancyGrid,
-    from: Point2,
-    to: Point2,
-    step_cells: f64,
-) -> Vec<Cell> {
-    let length_cells = from.distance_to(to) / grid.resolution_m();
-    let steps = (length_cells / step_cells).ceil().max(1.0) as usize;
-    (0..=steps)
-        .map(|k| {
-            let t = (k as f64 * step_cells / length_cells).min(1.0);
-            grid.cell_of(Point2::new(
-                from.x + t * (to.x - from.x),
-                from.y + t * (to.y - from.y),
-            ))
-        })
-        .collect()
-}
-
-/// How a cell sequence differs from the 8-connected, once-each line of Bresenham.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct TraversalFaults {
-    /// Samples that landed in the cell of the sample before.
-    pub repeats: usize,
-    /// Cells of Bresenham's line between the same end cells that the sequence never visits.
-    pub skipped: usize,
-    /// Consecutive distinct cells that are not 8-neighbours (a hole in the line).
-    pub gaps: usize,
-}
-
-/// Compares `cells` with Bresenham's line between its first and last cell.
-pub fn traversal_faults(cells: &[Cell]) -> TraversalFaults {
-    let (Some(&first), Some(&last)) = (cells.first(), cells.last()) else {
-        return TraversalFaults::default();
-    };
-    let repeats = cells.windows(2).filter(|w| w[0] == w[1]).count();
-    let gaps = cells
-        .windows(2)
-        .filter(|w| (w[0].x - w[1].x).abs() > 1 || (w[0].y - w[1].y).abs() > 1)
-        .count();
-    let visited: std::collections::HashSet<Cell> = cells.iter().copied().collect();
-    let skipped = bresenham(first, last)
-        .filter(|c| !visited.contains(c))
-        .count();
-    TraversalFaults {
-        repeats,
-        skipped,
-        gaps,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::Point2;
+    use crate::grid::OccupancyGrid;
+
+    /// The cells hit by samples every `step_cells` cells along the segment `from`→`to` (map frame),
+    /// the end point included: what a divide-and-step ray caster visits, repeats and all.
+    fn divide_and_step(
+        grid: &OccupancyGrid,
+        from: Point2,
+        to: Point2,
+        step_cells: f64,
+    ) -> Vec<Cell> {
+        let length_cells = from.distance_to(to) / grid.resolution_m();
+        let steps = (length_cells / step_cells).ceil().max(1.0) as usize;
+        (0..=steps)
+            .map(|k| {
+                let t = (k as f64 * step_cells / length_cells).min(1.0);
+                grid.cell_of(Point2::new(
+                    from.x + t * (to.x - from.x),
+                    from.y + t * (to.y - from.y),
+                ))
+            })
+            .collect()
+    }
+
+    /// How a cell sequence differs from the 8-connected, once-each line of Bresenham.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+    struct TraversalFaults {
+        /// Samples that landed in the cell of the sample before.
+        repeats: usize,
+        /// Cells of Bresenham's line between the same end cells that the sequence never visits.
+        skipped: usize,
+        /// Consecutive distinct cells that are not 8-neighbours (a hole in the line).
+        gaps: usize,
+    }
+
+    /// Compares `cells` with Bresenham's line between its first and last cell.
+    fn traversal_faults(cells: &[Cell]) -> TraversalFaults {
+        let (Some(&first), Some(&last)) = (cells.first(), cells.last()) else {
+            return TraversalFaults::default();
+        };
+        let repeats = cells.windows(2).filter(|w| w[0] == w[1]).count();
+        let gaps = cells
+            .windows(2)
+            .filter(|w| (w[0].x - w[1].x).abs() > 1 || (w[0].y - w[1].y).abs() > 1)
+            .count();
+        let visited: std::collections::HashSet<Cell> = cells.iter().copied().collect();
+        let skipped = bresenham(first, last)
+            .filter(|c| !visited.contains(c))
+            .count();
+        TraversalFaults {
+            repeats,
+            skipped,
+            gaps,
+        }
+    }
     use rand::rngs::StdRng;
     use rand::{Rng, SeedableRng};
 

@@ -166,7 +166,7 @@ pub fn close_loops(
             continue;
         };
         let previous = graph.nodes.clone();
-        let chi2_before = graph.chi2();
+        let chi2_before = graph.least_squares_chi2();
         graph.edges.push(Edge {
             from: j,
             to: i,
@@ -176,7 +176,8 @@ pub fn close_loops(
         });
         graph.optimize(10);
         // A closure the rest of the graph cannot agree with is a false match: undo it.
-        if graph.chi2() - chi2_before > config.max_chi2_increase {
+        // (Measured without the kernel, which would hide a false closure's own error.)
+        if graph.least_squares_chi2() - chi2_before > config.max_chi2_increase {
             graph.edges.pop();
             graph.nodes = previous;
         } else {

@@ -85,6 +85,9 @@ pub enum SlamError {
     /// No odometry covers the scan's time.
     #[error("no odometry at t = {0} µs")]
     NoOdometry(i64),
+    /// The odometry at the scan's time is not a finite pose.
+    #[error("odometry at t = {0} µs is not finite")]
+    BadOdometry(i64),
     /// Mapping-only mode needs a ground-truth pose at the scan's time.
     #[error("no ground-truth pose at t = {0} µs")]
     NoTruth(i64),
@@ -172,6 +175,9 @@ impl Slam {
     ) -> Result<StampedPose, SlamError> {
         let time_us = scan.time_span_us().1;
         let odom = pose_at(odometry, time_us).ok_or(SlamError::NoOdometry(time_us))?;
+        if !(odom.position().is_finite() && odom.theta.is_finite()) {
+            return Err(SlamError::BadOdometry(time_us));
+        }
         let truth_now = truth.and_then(|t| pose_at(t, time_us));
         if self.mode == SlamMode::MappingOnly && truth_now.is_none() {
             return Err(SlamError::NoTruth(time_us));
@@ -212,8 +218,11 @@ impl Slam {
             let from = self.last.map_or(estimate, |(e, _)| e);
             self.mapper.update(&mut self.map, scan, &from, &estimate);
             if let Some(field) = &mut self.field {
+                // The cells the mapper touched, plus the 4σ the field spreads each obstacle.
                 let reach = f64::from(self.config.mapper.max_range_m)
-                    + from.pose.position().distance_to(pose.position());
+                    + from.pose.position().distance_to(pose.position())
+                    + 4.0 * self.config.sensor.sigma_hit_m
+                    + self.map.resolution_m();
                 field.refresh(&self.map, pose.position(), reach);
             }
         }
@@ -260,6 +269,8 @@ pub fn replay(
         Start::At(pose) => pose,
         Start::Global => Pose2::default(),
     };
+    // Loop closure rebuilds the map: from the one given, not from nothing.
+    let prior = (mode == SlamMode::Full && config.close_loops).then(|| map.clone());
     let mut slam = Slam::new(mode, config.clone(), map, initial_pose);
     if start == Start::Global {
         slam.localize_globally();
@@ -271,17 +282,15 @@ pub fn replay(
         }
     }
     let skipped = scans.len() - processed.len();
-    if mode != SlamMode::Full || !config.close_loops {
+    let Some(mut map) = prior else {
         return Replay {
             estimates: processed.iter().map(|p| p.1).collect(),
             skipped,
             map: slam.map,
             closures: 0,
         };
-    }
+    };
     let closed = close_loops(&processed, odometry, &config.loop_closure);
-    let mut map = slam.map;
-    map.cells_mut().fill(crate::grid::LOG_ODDS_UNKNOWN);
     let mapper = Mapper::new(config.mapper);
     let mut from: Option<StampedPose> = None;
     for ((scan, _), pose) in processed.iter().zip(&closed.poses) {

@@ -100,18 +100,28 @@ impl PoseGraph {
         [r.x, r.y, wrap_angle(r.theta)]
     }
 
-    /// The weighted squared error Σ eᵀ Ω e (through the Cauchy kernel ρ(s) = c² ln(1 + s/c²)
-    /// on robust edges).
+    fn edge_chi2(&self, e: &Edge) -> f64 {
+        let r = self.residual(e);
+        (0..3).map(|k| e.information[k] * r[k] * r[k]).sum()
+    }
+
+    /// The cost minimised: Σ eᵀ Ω e, through the Cauchy kernel ρ(s) = c² ln(1 + s/c²) on
+    /// robust edges.
     pub fn chi2(&self) -> f64 {
         self.edges
             .iter()
             .map(|e| {
-                let r = self.residual(e);
-                let s = (0..3).map(|k| e.information[k] * r[k] * r[k]).sum::<f64>();
+                let s = self.edge_chi2(e);
                 e.robust_scale
                     .map_or(s, |c| c * c * (1.0 + s / (c * c)).ln())
             })
             .sum()
+    }
+
+    /// The plain weighted squared error Σ eᵀ Ω e, every edge at full weight: how much the
+    /// nodes disagree with all the measurements, false ones included.
+    pub fn least_squares_chi2(&self) -> f64 {
+        self.edges.iter().map(|e| self.edge_chi2(e)).sum()
     }
 
     /// Jacobians of the residual with respect to the two nodes.

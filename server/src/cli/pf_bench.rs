@@ -39,6 +39,13 @@ pub fn run(
 ) -> Result<bool> {
     let log = load_log(log_path, Some("TRUE_POSE".into()), false)?;
     let map = read_map(map_path)?;
+    if log.scans.len() < 2 {
+        bail!(
+            "{}: pf-bench needs two scans, the log has {}",
+            log_path.display(),
+            log.scans.len()
+        );
+    }
     let index = log.scans.len() / 2;
     let (previous, scan) = (&log.scans[index - 1], &log.scans[index]);
     let (t0, t1) = (previous.time_span_us().1, scan.time_span_us().1);

@@ -110,7 +110,7 @@ pub fn replay(
     TimedReplay {
         replay,
         wall_s,
-        data_s: (last - first) as f64 * 1e-6,
+        data_s: last.saturating_sub(first) as f64 * 1e-6,
     }
 }
 
@@ -181,6 +181,9 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     }
     if args.global && args.map.is_none() {
         bail!("--global needs --map FILE to localize on");
+    }
+    if args.global && !matches!(args.mode, SlamMode::LocalizationOnly | SlamMode::Full) {
+        bail!("--global localizes: it needs --mode localization-only or full");
     }
     let initial = initial_pose(&log)?;
     let start = if args.global {
