@@ -61,7 +61,7 @@ impl Default for LoopClosureConfig {
             ambiguity_radius_m: 0.5,
             max_range_m: 20.0,
             max_chi2_increase: 100.0,
-            closure_robust_scale: Some(3.0),
+            closure_robust_scale: None,
         }
     }
 }
