@@ -13,3 +13,5 @@ pub mod mapping;
 pub mod planning;
 pub mod scan;
 pub mod slam;
+#[cfg(test)]
+mod test_support;

@@ -342,68 +342,25 @@ impl ParticleFilter {
 mod tests {
     use super::*;
     use crate::geometry::Point2;
-    use crate::grid::Cell;
     use crate::localization::action_model::{OdometryModel, OdometryModelConfig};
     use crate::localization::sensor_model::{LikelihoodField, SensorModelConfig};
-    use crate::scan::{Beam, LidarScan};
-
-    /// Exact ranges by marching through the grid.
-    fn synthetic_scan(grid: &OccupancyGrid, pose: Pose2, beams: usize) -> LidarScan {
-        let beams = (0..beams)
-            .map(|i| {
-                let angle = i as f64 * std::f64::consts::TAU / beams as f64;
-                let mut r = 0.0;
-                while r < 8.0 {
-                    let a = pose.theta + angle;
-                    let p = Point2::new(pose.x + r * a.cos(), pose.y + r * a.sin());
-                    if grid.get(grid.cell_of(p)).is_none_or(|v| v > 0) {
-                        break;
-                    }
-                    r += 0.005;
-                }
-                Beam {
-                    range_m: r as f32,
-                    angle_rad: angle as f32,
-                    time_us: 0,
-                }
-            })
-            .collect();
-        LidarScan {
-            time_us: 0,
-            beams,
-            max_range_m: 10.0,
-        }
-    }
-
-    /// An L-shaped 6 m × 4 m room at 5 cm with a pillar: no symmetry to be fooled by.
-    fn asymmetric_room() -> OccupancyGrid {
-        let (w, h) = (120, 80);
-        let mut g = OccupancyGrid::new(w, h, 0.05, Point2::new(0.0, 0.0)).expect("grid");
-        g.cells_mut().fill(-50);
-        for x in 0..w as i64 {
-            g.set(Cell::new(x, 0), 100);
-            g.set(Cell::new(x, h as i64 - 1), 100);
-        }
-        for y in 0..h as i64 {
-            g.set(Cell::new(0, y), 100);
-            g.set(Cell::new(w as i64 - 1, y), 100);
-        }
-        // The notch of the L and a pillar.
-        for x in 80..120 {
-            for y in 50..80 {
-                g.set(Cell::new(x, y), 100);
-            }
-        }
-        for x in 30..36 {
-            for y in 20..26 {
-                g.set(Cell::new(x, y), 100);
-            }
-        }
-        g
-    }
+    use crate::scan::LidarScan;
+    use crate::test_support::{fill_block, walled_room};
 
     fn prepared(scan: &LidarScan) -> PreparedScan {
         PreparedScan::new(scan, 0, |_| Some(Pose2::default()), 1, 10.0)
+    }
+
+    /// An L-shaped 6 m × 4 m room with a pillar: no symmetry to be fooled by.
+    fn asymmetric_room() -> OccupancyGrid {
+        let mut g = walled_room(120, 80, Point2::new(0.0, 0.0));
+        fill_block(&mut g, 80, 120, 50, 80);
+        fill_block(&mut g, 30, 36, 20, 26);
+        g
+    }
+
+    fn synthetic_scan(grid: &OccupancyGrid, pose: Pose2, beams: usize) -> LidarScan {
+        crate::test_support::synthetic_scan(grid, pose, beams, 0)
     }
 
     #[test]

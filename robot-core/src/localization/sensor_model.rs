@@ -295,56 +295,15 @@ mod tests {
     use crate::scan::Beam;
 
     /// A 4 m × 4 m room at 5 cm with walls on all sides.
-    pub(crate) fn room() -> OccupancyGrid {
-        let mut g = OccupancyGrid::new(80, 80, 0.05, Point2::new(-2.0, -2.0)).expect("grid");
-        for i in 0..80 {
-            for c in [
-                Cell::new(i, 0),
-                Cell::new(i, 79),
-                Cell::new(0, i),
-                Cell::new(79, i),
-            ] {
-                g.set(c, 100);
-            }
-        }
-        g
-    }
-
-    fn scan_from(grid: &OccupancyGrid, pose: Pose2, beams: usize) -> LidarScan {
-        // Ray-march the room to synthesise exact ranges.
-        let beams = (0..beams)
-            .map(|i| {
-                let angle = i as f64 * std::f64::consts::TAU / beams as f64;
-                let mut r = 0.0;
-                while r < 8.0 {
-                    let p = Point2::new(
-                        pose.x + r * (pose.theta + angle).cos(),
-                        pose.y + r * (pose.theta + angle).sin(),
-                    );
-                    if grid.get(grid.cell_of(p)).is_none_or(is_occupied) {
-                        break;
-                    }
-                    r += 0.005;
-                }
-                Beam {
-                    range_m: r as f32,
-                    angle_rad: angle as f32,
-                    time_us: 0,
-                }
-            })
-            .collect();
-        LidarScan {
-            time_us: 0,
-            beams,
-            max_range_m: 10.0,
-        }
+    fn room() -> OccupancyGrid {
+        crate::test_support::walled_room(80, 80, Point2::new(-2.0, -2.0))
     }
 
     #[test]
     fn true_pose_scores_best_in_both_models() {
         let grid = room();
         let truth = Pose2::new(0.3, -0.4, 0.2);
-        let scan = scan_from(&grid, truth, 90);
+        let scan = crate::test_support::synthetic_scan(&grid, truth, 90, 0);
         let prepared = PreparedScan::new(&scan, 0, |_| Some(Pose2::default()), 1, 10.0);
         let field = LikelihoodField::new(&grid, SensorModelConfig::default());
         let endpoint = EndpointModel::new(&grid, &SensorModelConfig::default());

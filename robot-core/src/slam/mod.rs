@@ -309,55 +309,18 @@ pub fn replay(
 mod tests {
     use super::*;
     use crate::geometry::Point2;
-    use crate::grid::{is_occupied, Cell};
-    use crate::scan::Beam;
+    use crate::grid::Cell;
+    use crate::test_support::{fill_block, walled_room};
 
     /// A 6 m × 4 m room with a pillar, at 5 cm.
     fn world() -> OccupancyGrid {
-        let (w, h) = (120, 80);
-        let mut g = OccupancyGrid::new(w, h, 0.05, Point2::new(-3.0, -2.0)).expect("grid");
-        g.cells_mut().fill(-50);
-        for x in 0..w as i64 {
-            g.set(Cell::new(x, 0), 100);
-            g.set(Cell::new(x, h as i64 - 1), 100);
-        }
-        for y in 0..h as i64 {
-            g.set(Cell::new(0, y), 100);
-            g.set(Cell::new(w as i64 - 1, y), 100);
-        }
-        for x in 70..76 {
-            for y in 50..60 {
-                g.set(Cell::new(x, y), 100);
-            }
-        }
+        let mut g = walled_room(120, 80, Point2::new(-3.0, -2.0));
+        fill_block(&mut g, 70, 76, 50, 60);
         g
     }
 
     fn scan(world: &OccupancyGrid, pose: Pose2, time_us: i64) -> LidarScan {
-        let beams = (0..180)
-            .map(|i| {
-                let angle = i as f64 * std::f64::consts::TAU / 180.0;
-                let mut r = 0.0;
-                while r < 8.0 {
-                    let a = pose.theta + angle;
-                    let p = Point2::new(pose.x + r * a.cos(), pose.y + r * a.sin());
-                    if world.get(world.cell_of(p)).is_none_or(is_occupied) {
-                        break;
-                    }
-                    r += 0.005;
-                }
-                Beam {
-                    range_m: r as f32,
-                    angle_rad: angle as f32,
-                    time_us,
-                }
-            })
-            .collect();
-        LidarScan {
-            time_us,
-            beams,
-            max_range_m: 10.0,
-        }
+        crate::test_support::synthetic_scan(world, pose, 180, time_us)
     }
 
     /// A drive around the room with odometry that drifts (5 % long, slight curl).
