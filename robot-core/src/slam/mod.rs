@@ -79,6 +79,112 @@ impl Default for SlamConfig {
     }
 }
 
+/// A configuration SLAM cannot work with: which field, and why.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("SLAM config: {0}")]
+pub struct SlamConfigError(&'static str);
+
+impl SlamConfig {
+    /// Checks every part: a config from a file must pass this before SLAM runs on it (zero
+    /// or huge σ, windows and counts would give NaN weights or unbounded work).
+    pub fn validate(&self) -> Result<(), SlamConfigError> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
+        let checks: [(bool, &'static str); 20] = [
+            (
+                self.mapper.k_hit >= 0 && self.mapper.k_miss >= 0,
+                "mapper.k_hit and k_miss must be ≥ 0",
+            ),
+            (
+                positive(f64::from(self.mapper.max_range_m)) && self.mapper.max_range_m <= 1000.0,
+                "mapper.max_range_m must be in (0, 1000]",
+            ),
+            (
+                non_negative(f64::from(self.mapper.min_range_m)),
+                "mapper.min_range_m must be ≥ 0",
+            ),
+            (
+                (1..=1000).contains(&self.sensor.beam_stride),
+                "sensor.beam_stride must be in 1…1000",
+            ),
+            (
+                positive(f64::from(self.sensor.max_range_m)),
+                "sensor.max_range_m must be > 0",
+            ),
+            (
+                positive(self.sensor.sigma_hit_m) && self.sensor.sigma_hit_m <= 1.0,
+                "sensor.sigma_hit_m must be in (0, 1] m",
+            ),
+            (
+                non_negative(self.sensor.z_hit) && positive(self.sensor.z_rand),
+                "sensor.z_hit must be ≥ 0 and z_rand > 0",
+            ),
+            (
+                positive(self.sensor.beam_weight),
+                "sensor.beam_weight must be > 0",
+            ),
+            (
+                non_negative(self.motion.k1) && non_negative(self.motion.k2),
+                "motion.k1 and k2 must be ≥ 0",
+            ),
+            (
+                non_negative(self.motion.min_translation_m),
+                "motion.min_translation_m must be ≥ 0",
+            ),
+            (
+                (1..=10_000_000).contains(&self.filter.particles),
+                "filter.particles must be in 1…10,000,000",
+            ),
+            (
+                non_negative(self.filter.resample_below_fraction),
+                "filter.resample_below_fraction must be ≥ 0",
+            ),
+            (
+                non_negative(self.filter.initial_sigma_xy_m)
+                    && non_negative(self.filter.initial_sigma_theta_rad),
+                "filter.initial_sigma_* must be ≥ 0",
+            ),
+            (
+                (0.0..=1.0).contains(&self.filter.alpha_slow)
+                    && (0.0..=1.0).contains(&self.filter.alpha_fast),
+                "filter.alpha_slow and alpha_fast must be in [0, 1]",
+            ),
+            (
+                positive(self.loop_closure.keyframe_distance_m)
+                    && positive(self.loop_closure.keyframe_rotation_rad),
+                "loop_closure.keyframe_* must be > 0",
+            ),
+            (
+                non_negative(self.loop_closure.min_loop_travel_m)
+                    && positive(self.loop_closure.search_radius_m),
+                "loop_closure.min_loop_travel_m ≥ 0, search_radius_m > 0",
+            ),
+            (
+                positive(self.loop_closure.window_xy_m) && self.loop_closure.window_xy_m <= 20.0,
+                "loop_closure.window_xy_m must be in (0, 20] m",
+            ),
+            (
+                positive(self.loop_closure.window_theta_rad)
+                    && self.loop_closure.window_theta_rad <= std::f64::consts::PI,
+                "loop_closure.window_theta_rad must be in (0, π]",
+            ),
+            (
+                self.loop_closure.attempt_every >= 1 && self.loop_closure.submap_keyframes <= 1000,
+                "loop_closure.attempt_every ≥ 1, submap_keyframes ≤ 1000",
+            ),
+            (
+                self.loop_closure.closure_robust_scale.is_none_or(positive)
+                    && positive(self.loop_closure.max_chi2_increase),
+                "loop_closure.closure_robust_scale and max_chi2_increase must be > 0",
+            ),
+        ];
+        match checks.iter().find(|(ok, _)| !ok) {
+            Some(&(_, message)) => Err(SlamConfigError(message)),
+            None => Ok(()),
+        }
+    }
+}
+
 /// Why a scan could not be processed. The scan is skipped; SLAM carries on with the next.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
 pub enum SlamError {
@@ -395,6 +501,23 @@ mod tests {
             &world(),
             "localization-only must not change the map"
         );
+    }
+
+    #[test]
+    fn default_config_validates_and_broken_ones_do_not() {
+        assert_eq!(SlamConfig::default().validate(), Ok(()));
+        let mut c = SlamConfig::default();
+        c.sensor.sigma_hit_m = 0.0;
+        assert!(c.validate().is_err());
+        let mut c = SlamConfig::default();
+        c.loop_closure.window_xy_m = 1e9;
+        assert!(c.validate().is_err());
+        let mut c = SlamConfig::default();
+        c.filter.particles = 0;
+        assert!(c.validate().is_err());
+        let mut c = SlamConfig::default();
+        c.loop_closure.closure_robust_scale = Some(0.0);
+        assert!(c.validate().is_err());
     }
 
     #[test]

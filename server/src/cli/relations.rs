@@ -53,6 +53,7 @@ pub fn run(
     if let Some(n) = particles {
         config.filter.particles = n;
     }
+    config.validate()?;
     let map = grid_around(
         &log.odometry,
         f64::from(config.mapper.max_range_m) + 1.0,

@@ -161,6 +161,7 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     if let Some(n) = args.particles {
         config.filter.particles = n;
     }
+    config.validate()?;
     let map = match (&args.map, args.mode) {
         (Some(path), _) => read_map(path)?,
         (None, SlamMode::LocalizationOnly) => bail!("localization-only needs --map FILE"),
