@@ -4,6 +4,7 @@ mod cli;
 mod files;
 
 use clap::{Parser, Subcommand};
+use robot_core::localization::SensorModelKind;
 use robot_core::slam::SlamMode;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -48,6 +49,9 @@ enum Command {
         /// Number of particles.
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         particles: Option<u32>,
+        /// The sensor model.
+        #[arg(long, value_enum, default_value_t = Sensor::LikelihoodField)]
+        sensor: Sensor,
         /// Write the map here (.map, and .png beside it).
         #[arg(long)]
         out_map: Option<PathBuf>,
@@ -122,6 +126,22 @@ enum Command {
     },
 }
 
+/// Sensor models on the command line.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Sensor {
+    LikelihoodField,
+    Endpoint,
+}
+
+impl From<Sensor> for SensorModelKind {
+    fn from(s: Sensor) -> Self {
+        match s {
+            Sensor::LikelihoodField => SensorModelKind::LikelihoodField,
+            Sensor::Endpoint => SensorModelKind::Endpoint,
+        }
+    }
+}
+
 /// SLAM modes on the command line.
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum Mode {
@@ -153,6 +173,7 @@ fn main() -> ExitCode {
             map,
             truth,
             particles,
+            sensor,
             out_map,
             out_poses,
             global,
@@ -165,6 +186,7 @@ fn main() -> ExitCode {
             map,
             truth,
             particles: particles.map(|n| n as usize),
+            sensor: sensor.into(),
             out_map,
             out_poses,
             global,

@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 use robot_core::eval::{map_agreement, trajectory_error, MapAgreement, TrajectoryError};
 use robot_core::geometry::Pose2;
 use robot_core::grid::OccupancyGrid;
+use robot_core::localization::SensorModelKind;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
 use robot_core::scan::{pose_at, StampedPose};
 use robot_core::slam::{self, SlamConfig, SlamMode, Start};
@@ -26,6 +27,8 @@ pub struct SlamArgs {
     pub truth: String,
     /// Particle count.
     pub particles: Option<usize>,
+    /// The sensor model.
+    pub sensor: SensorModelKind,
     /// Where to write the map (`.map`, and `.png` beside it).
     pub out_map: Option<PathBuf>,
     /// Where to write the poses (`time_us x y theta` lines).
@@ -161,6 +164,7 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     if let Some(n) = args.particles {
         config.filter.particles = n;
     }
+    config.sensor.kind = args.sensor;
     config.validate()?;
     let map = match (&args.map, args.mode) {
         (Some(path), _) => read_map(path)?,
