@@ -2,7 +2,7 @@
 //! same queries, in the same run. `cargo bench -p robot-core --bench movingai`.
 
 use robot_core::eval::Summary;
-use robot_core::grid::{is_occupied, Cell, OccupancyGrid};
+use robot_core::grid::{is_occupied, Cell, OccupancyGrid, NEIGHBOURS_8};
 use robot_core::planning::movingai::{self, Scenario};
 use robot_core::planning::Planner;
 use std::time::Instant;
@@ -58,16 +58,7 @@ fn pathfinding_astar(grid: &OccupancyGrid, scenarios: &[Scenario]) -> Row {
                 &(a.x, a.y),
                 |&(x, y)| {
                     let mut next = Vec::with_capacity(8);
-                    for (dx, dy) in [
-                        (1, 0),
-                        (-1, 0),
-                        (0, 1),
-                        (0, -1),
-                        (1, 1),
-                        (-1, 1),
-                        (1, -1),
-                        (-1, -1),
-                    ] {
+                    for (dx, dy) in NEIGHBOURS_8 {
                         let (nx, ny) = (x + dx, y + dy);
                         let diagonal_ok =
                             dx == 0 || dy == 0 || (free(x + dx, y) && free(x, y + dy));

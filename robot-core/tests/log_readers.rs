@@ -10,17 +10,10 @@ use robot_core::logs::lcm::{
 };
 use robot_core::logs::{read_carmen, read_lcm, read_log, LcmChannels, LogError, RobotLog};
 use robot_core::scan::{pose_at, LidarScan, StampedPose};
-use std::path::PathBuf;
 
-fn data(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../tests/data")
-        .join(path)
-}
+mod common;
 
-fn bytes(path: &str) -> Vec<u8> {
-    std::fs::read(data(path)).unwrap_or_else(|e| panic!("{path}: {e}"))
-}
+use common::bytes;
 
 fn count(bytes: &[u8], channel: &str) -> usize {
     let counts = channel_counts(bytes).expect("channels");

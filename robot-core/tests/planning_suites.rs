@@ -4,16 +4,11 @@
 use robot_core::grid::OccupancyGrid;
 use robot_core::planning::course_suite::{self, COURSE_ROBOT_RADIUS_M};
 use robot_core::planning::{movingai, Planner, PlannerConfig, SearchKernel};
-use std::path::PathBuf;
 
-fn data(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../tests/data")
-        .join(path)
-}
+mod common;
 
 fn read(path: &str) -> String {
-    std::fs::read_to_string(data(path)).unwrap_or_else(|e| panic!("{path}: {e}"))
+    String::from_utf8(common::bytes(path)).unwrap_or_else(|e| panic!("{path}: {e}"))
 }
 
 const SUITE: [&str; 6] = ["convex", "empty", "filled", "maze", "narrow", "wide"];

@@ -6,17 +6,10 @@ use robot_core::grid::OccupancyGrid;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
 use robot_core::scan::pose_at;
 use robot_core::slam::{replay, Replay, SlamConfig, SlamMode, Start};
-use std::path::PathBuf;
 
-fn data(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../tests/data")
-        .join(path)
-}
+mod common;
 
-fn bytes(path: &str) -> Vec<u8> {
-    std::fs::read(data(path)).unwrap_or_else(|e| panic!("{path}: {e}"))
-}
+use common::bytes;
 
 fn staff_map(name: &str) -> OccupancyGrid {
     let text = String::from_utf8(bytes(&format!("lcm/{name}.map"))).expect("text");

@@ -113,20 +113,12 @@ impl ParticleFilter {
 
     /// Spreads the particles around `pose` with the configured σ.
     pub fn initialize_at(&mut self, pose: Pose2) {
-        let (sxy, st) = (
-            self.config.initial_sigma_xy_m,
-            self.config.initial_sigma_theta_rad,
-        );
         let uniform = -(self.particles.len() as f64).ln();
         for p in &mut self.particles {
-            let mut n = || self.rng.sample::<f64, _>(StandardNormal);
-            p.pose = Pose2::new(
-                pose.x + sxy * n(),
-                pose.y + sxy * n(),
-                pose.theta + st * n(),
-            );
+            p.pose = pose;
             p.log_weight = uniform;
         }
+        self.roughen();
         self.burn_in_left = 0;
     }
 
