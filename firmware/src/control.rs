@@ -1,0 +1,438 @@
+//! The wheel speed loop: acceleration-limited body command → angular-velocity PID → body→wheel
+//! kinematics → per-wheel feed-forward from the calibration plus PID, saturated with anti-windup.
+
+use crate::calibration::WheelCalibration;
+use crate::odometry::Kinematics;
+use crate::protocol::{ControlMode, Gains};
+use libm::fabsf;
+
+/// PID gains.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+pub struct PidGains {
+    /// Proportional gain.
+    pub kp: f32,
+    /// Integral gain, per second.
+    pub ki: f32,
+    /// Derivative gain, seconds.
+    pub kd: f32,
+}
+
+impl PidGains {
+    /// Finite and non-negative, and below `max` each: what a running loop accepts.
+    pub fn is_sane(&self, max: f32) -> bool {
+        [self.kp, self.ki, self.kd]
+            .iter()
+            .all(|g| g.is_finite() && *g >= 0.0 && *g <= max)
+    }
+}
+
+/// A PID on error with a filtered derivative on the measurement (no kick when the setpoint
+/// steps) and conditional integration (the integral stops growing while the output saturates).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Pid {
+    /// Gains in force.
+    pub gains: PidGains,
+    integral: f32,
+    last_measured: Option<f32>,
+    derivative: f32,
+}
+
+/// Time constant of the derivative's low-pass, s: encoder speeds are quantised, so the raw
+/// derivative is mostly noise.
+const DERIVATIVE_TAU_S: f32 = 0.02;
+
+impl Pid {
+    /// A PID with zero state.
+    pub fn new(gains: PidGains) -> Self {
+        Pid {
+            gains,
+            ..Default::default()
+        }
+    }
+
+    /// Forgets the integral and the derivative's history.
+    pub fn reset(&mut self) {
+        self.integral = 0.0;
+        self.last_measured = None;
+        self.derivative = 0.0;
+    }
+
+    /// One step; `limit` bounds the output symmetrically.
+    pub fn update(&mut self, setpoint: f32, measured: f32, dt_s: f32, limit: f32) -> f32 {
+        let error = setpoint - measured;
+        if let Some(last) = self.last_measured {
+            let raw = -(measured - last) / dt_s;
+            let alpha = dt_s / (DERIVATIVE_TAU_S + dt_s);
+            self.derivative += alpha * (raw - self.derivative);
+        }
+        self.last_measured = Some(measured);
+        let unsaturated =
+            self.gains.kp * error + self.gains.ki * self.integral + self.gains.kd * self.derivative;
+        let saturated_same_way = fabsf(unsaturated) >= limit && unsaturated * error > 0.0;
+        if !saturated_same_way {
+            self.integral += error * dt_s;
+        }
+        (self.gains.kp * error + self.gains.ki * self.integral + self.gains.kd * self.derivative)
+            .clamp(-limit, limit)
+    }
+}
+
+/// Limits how fast a command may change: quick to speed up, gentle to slow down.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SlewFilter {
+    value: f32,
+}
+
+impl SlewFilter {
+    /// Moves towards `target` by at most `accel · dt` when |value| grows, `decel · dt` when it
+    /// shrinks or changes sign.
+    pub fn update(&mut self, target: f32, accel: f32, decel: f32, dt_s: f32) -> f32 {
+        let delta = target - self.value;
+        let speeding_up = fabsf(target) > fabsf(self.value) && target * self.value >= 0.0;
+        let step = if speeding_up { accel } else { decel } * dt_s;
+        self.value += delta.clamp(-step, step);
+        self.value
+    }
+
+    /// The current output.
+    pub fn value(&self) -> f32 {
+        self.value
+    }
+
+    /// Jumps to `value` (a safety stop is immediate).
+    pub fn set(&mut self, value: f32) {
+        self.value = value;
+    }
+}
+
+/// The wheel speed loop's settings. Defaults are the seed report's Fig. 3 values.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(default, deny_unknown_fields))]
+pub struct ControllerConfig {
+    /// Feed-forward only, PID only, or both.
+    pub mode: ControlMode,
+    /// Angular-velocity PID (on the gyro's or the wheels' turn rate).
+    pub angular: PidGains,
+    /// Wheel speed PIDs (duty per rad/s of error).
+    pub wheel: PidGains,
+    /// Body acceleration limit when speeding up, m/s².
+    pub accel_mps2: f32,
+    /// Body acceleration limit when slowing down, m/s².
+    pub decel_mps2: f32,
+    /// Most the angular PID may add to the commanded turn rate, rad/s.
+    pub angular_correction_max_radps: f32,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        ControllerConfig {
+            mode: ControlMode::FeedForwardPid,
+            angular: PidGains {
+                kp: 0.15,
+                ki: 0.0,
+                kd: 0.001,
+            },
+            wheel: PidGains {
+                kp: 0.35,
+                ki: 0.0,
+                kd: 0.01,
+            },
+            accel_mps2: 15.0,
+            decel_mps2: 1.0,
+            angular_correction_max_radps: 2.0,
+        }
+    }
+}
+
+impl ControllerConfig {
+    /// Accepts only what a running motor loop can survive: finite, non-negative gains below
+    /// sane bounds and positive acceleration limits.
+    pub fn is_sane(&self) -> bool {
+        self.angular.is_sane(10.0)
+            && self.wheel.is_sane(10.0)
+            && self.accel_mps2.is_finite()
+            && self.accel_mps2 > 0.0
+            && self.accel_mps2 <= 100.0
+            && self.decel_mps2.is_finite()
+            && self.decel_mps2 > 0.0
+            && self.decel_mps2 <= 100.0
+            && self.angular_correction_max_radps.is_finite()
+            && self.angular_correction_max_radps >= 0.0
+    }
+
+    /// These settings with the gains of a gains message.
+    pub fn with_gains(&self, g: &Gains) -> Self {
+        ControllerConfig {
+            mode: g.mode,
+            angular: PidGains {
+                kp: g.angular[0],
+                ki: g.angular[1],
+                kd: g.angular[2],
+            },
+            wheel: PidGains {
+                kp: g.wheel[0],
+                ki: g.wheel[1],
+                kd: g.wheel[2],
+            },
+            accel_mps2: g.accel_mps2,
+            decel_mps2: g.decel_mps2,
+            ..*self
+        }
+    }
+}
+
+/// What one step of the loop computed, for telemetry.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LoopState {
+    /// Body command after the acceleration limit: vx m/s, wz rad/s.
+    pub cmd_filtered: [f32; 2],
+    /// Wheel speed setpoints, rad/s.
+    pub wheel_target: [f32; 2],
+    /// Duty applied.
+    pub pwm: [f32; 2],
+}
+
+/// The wheel speed controller of Fig. 3.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WheelSpeedController {
+    config: ControllerConfig,
+    vx: SlewFilter,
+    wz: SlewFilter,
+    angular: Pid,
+    wheels: [Pid; 2],
+}
+
+impl WheelSpeedController {
+    /// A controller at rest.
+    pub fn new(config: ControllerConfig) -> Self {
+        WheelSpeedController {
+            config,
+            vx: SlewFilter::default(),
+            wz: SlewFilter::default(),
+            angular: Pid::new(config.angular),
+            wheels: [Pid::new(config.wheel); 2],
+        }
+    }
+
+    /// The settings in force.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// Applies new settings, keeping the filters' state so the robot does not jerk.
+    pub fn set_config(&mut self, config: ControllerConfig) {
+        self.config = config;
+        self.angular.gains = config.angular;
+        for pid in &mut self.wheels {
+            pid.gains = config.wheel;
+        }
+    }
+
+    /// Drops every state to rest (after a safety stop).
+    pub fn stop(&mut self) {
+        self.vx.set(0.0);
+        self.wz.set(0.0);
+        self.angular.reset();
+        self.wheels.iter_mut().for_each(Pid::reset);
+    }
+
+    /// One step from a body command. `measured_wheels` are wheel speeds in their own senses and
+    /// `measured_wz` the turn rate the angular PID closes on.
+    pub fn step_body(
+        &mut self,
+        cmd: [f32; 2],
+        measured_wheels: [f32; 2],
+        measured_wz: f32,
+        kin: &Kinematics,
+        calibration: &[WheelCalibration; 2],
+        dt_s: f32,
+    ) -> LoopState {
+        let c = self.config;
+        let vx = self.vx.update(cmd[0], c.accel_mps2, c.decel_mps2, dt_s);
+        // The same limits at the wheel rim for the turn rate.
+        let rim = kin.base_radius_m.max(1e-3);
+        let wz = self
+            .wz
+            .update(cmd[1], c.accel_mps2 / rim, c.decel_mps2 / rim, dt_s);
+        let closed_loop = !matches!(c.mode, ControlMode::FeedForward);
+        let wz_target = if closed_loop && (wz != 0.0 || vx != 0.0) {
+            let lim = c.angular_correction_max_radps;
+            wz + self.angular.update(wz, measured_wz, dt_s, lim)
+        } else {
+            self.angular.reset();
+            wz
+        };
+        let target = kin.wheels_from_body(vx, wz_target);
+        let mut state = self.step_wheels(target, measured_wheels, calibration, dt_s);
+        state.cmd_filtered = [vx, wz];
+        state
+    }
+
+    /// One step from wheel speed setpoints (the motor-velocity topic, or after kinematics).
+    pub fn step_wheels(
+        &mut self,
+        target: [f32; 2],
+        measured_wheels: [f32; 2],
+        calibration: &[WheelCalibration; 2],
+        dt_s: f32,
+    ) -> LoopState {
+        let mut pwm = [0.0; 2];
+        for i in 0..2 {
+            if target[i] == 0.0 && self.vx.value() == 0.0 && self.wz.value() == 0.0 {
+                // At rest: no duty and no integral creeping the robot forward.
+                self.wheels[i].reset();
+                continue;
+            }
+            let ff = match self.config.mode {
+                ControlMode::Pid => 0.0,
+                _ => calibration[i].duty_for(target[i]),
+            };
+            let fb = match self.config.mode {
+                ControlMode::FeedForward => 0.0,
+                _ => self.wheels[i].update(target[i], measured_wheels[i], dt_s, 2.0),
+            };
+            pwm[i] = (ff + fb).clamp(-1.0, 1.0);
+        }
+        LoopState {
+            cmd_filtered: [self.vx.value(), self.wz.value()],
+            wheel_target: target,
+            pwm,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::protocol::Line;
+
+    #[test]
+    fn the_slew_filter_speeds_up_fast_and_slows_down_gently() {
+        let mut f = SlewFilter::default();
+        let mut t = 0;
+        while f.update(0.5, 15.0, 1.0, 0.01) < 0.5 {
+            t += 1;
+        }
+        assert!(t <= 4, "0 → 0.5 m/s at 15 m/s² takes ~3.3 ticks, took {t}");
+        let mut t = 0;
+        while f.update(0.0, 15.0, 1.0, 0.01) > 0.0 {
+            t += 1;
+        }
+        assert!(
+            (49..=51).contains(&t),
+            "0.5 → 0 at 1 m/s² takes 50 ticks, took {t}"
+        );
+    }
+
+    #[test]
+    fn reversing_through_zero_uses_the_deceleration_limit() {
+        let mut f = SlewFilter::default();
+        f.set(0.2);
+        let v = f.update(-0.2, 15.0, 1.0, 0.01);
+        assert!((v - 0.19).abs() < 1e-6);
+    }
+
+    #[test]
+    fn pid_integral_removes_a_steady_offset() {
+        let mut pid = Pid::new(PidGains {
+            kp: 0.5,
+            ki: 2.0,
+            kd: 0.0,
+        });
+        // Plant: y = u − 0.3 (a constant disturbance).
+        let mut y = 0.0;
+        for _ in 0..2000 {
+            let u = pid.update(1.0, y, 0.01, 10.0);
+            y += (u - 0.3 - y) * 0.1;
+        }
+        assert!((y - 1.0).abs() < 1e-3, "{y}");
+    }
+
+    #[test]
+    fn pid_integral_does_not_wind_up_while_saturated() {
+        let mut pid = Pid::new(PidGains {
+            kp: 1.0,
+            ki: 5.0,
+            kd: 0.0,
+        });
+        for _ in 0..1000 {
+            assert!(pid.update(100.0, 0.0, 0.01, 1.0) <= 1.0);
+        }
+        // Once the error flips, the output follows at once instead of unwinding for seconds.
+        let out = pid.update(0.0, 1.0, 0.01, 1.0);
+        assert!(out < 0.0, "{out}");
+    }
+
+    #[test]
+    fn the_derivative_acts_on_the_measurement_so_a_setpoint_step_does_not_kick() {
+        let mut pid = Pid::new(PidGains {
+            kp: 0.0,
+            ki: 0.0,
+            kd: 1.0,
+        });
+        pid.update(0.0, 0.0, 0.01, 10.0);
+        assert_eq!(pid.update(5.0, 0.0, 0.01, 10.0), 0.0);
+    }
+
+    fn calibration() -> [WheelCalibration; 2] {
+        let line = Line {
+            slope: 0.05,
+            intercept: 0.1,
+        };
+        [WheelCalibration {
+            positive: line,
+            negative: line,
+        }; 2]
+    }
+
+    #[test]
+    fn feed_forward_only_gives_the_calibration_duty() {
+        let mut c = WheelSpeedController::new(ControllerConfig {
+            mode: ControlMode::FeedForward,
+            ..Default::default()
+        });
+        let s = c.step_wheels([10.0, -10.0], [0.0, 0.0], &calibration(), 0.01);
+        assert!((s.pwm[0] - 0.6).abs() < 1e-6 && (s.pwm[1] + 0.6).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_body_command_turns_into_opposite_wheel_signs_when_driving_straight() {
+        let kin = Kinematics::default();
+        let mut c = WheelSpeedController::new(ControllerConfig::default());
+        let mut s = LoopState::default();
+        for _ in 0..10 {
+            s = c.step_body([0.3, 0.0], [0.0; 2], 0.0, &kin, &calibration(), 0.01);
+        }
+        assert!((s.cmd_filtered[0] - 0.3).abs() < 1e-6);
+        assert!(s.wheel_target[0] > 0.0 && s.wheel_target[1] < 0.0);
+        assert!(s.pwm[0] > 0.0 && s.pwm[1] < 0.0);
+        assert!(s.pwm.iter().all(|p| p.abs() <= 1.0));
+    }
+
+    #[test]
+    fn at_rest_the_output_is_exactly_zero() {
+        let kin = Kinematics::default();
+        let mut c = WheelSpeedController::new(ControllerConfig::default());
+        let s = c.step_body([0.0, 0.0], [0.3, -0.2], 0.1, &kin, &calibration(), 0.01);
+        assert_eq!(s.pwm, [0.0, 0.0]);
+    }
+
+    #[test]
+    fn insane_gains_are_refused() {
+        let mut cfg = ControllerConfig::default();
+        assert!(cfg.is_sane());
+        cfg.wheel.kp = f32::NAN;
+        assert!(!cfg.is_sane());
+        cfg = ControllerConfig {
+            decel_mps2: 0.0,
+            ..Default::default()
+        };
+        assert!(!cfg.is_sane());
+        cfg.decel_mps2 = 1.0;
+        cfg.angular.ki = -1.0;
+        assert!(!cfg.is_sane());
+    }
+}
