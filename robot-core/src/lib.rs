@@ -4,6 +4,7 @@
 //! Pure, deterministic and synchronous: no async runtime, no hardware, no I/O beyond parsing
 //! bytes and text, so every algorithm is callable from a unit test.
 
+pub mod control;
 pub mod eval;
 pub mod geometry;
 pub mod grid;
@@ -12,6 +13,7 @@ pub mod logs;
 pub mod mapping;
 pub mod planning;
 pub mod scan;
+pub mod sim;
 pub mod slam;
 #[cfg(test)]
 mod test_support;

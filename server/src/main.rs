@@ -1,9 +1,12 @@
-//! `botlab`: the MBot's command line: replay, benchmark and test tools for the autonomy core.
+//! `botlab`: the MBot's command line: replay, benchmark and test tools for the autonomy core,
+//! and the robot tools (calibration, odometry, square, step response) on the simulated robot.
 
 mod cli;
 mod files;
+mod plot;
 
 use clap::{Parser, Subcommand};
+use robot_core::control::ControllerKind;
 use robot_core::localization::SensorModelKind;
 use robot_core::slam::SlamMode;
 use std::path::PathBuf;
@@ -85,6 +88,49 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The calibration sweep (21 duty steps each way per wheel), fitted and summarised over runs.
+    Calibrate {
+        #[command(flatten)]
+        robot: RobotArgs,
+        /// Repeat the sweep this many times for the mean and variance.
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=100))]
+        runs: u32,
+    },
+    /// Drive 1 m straight and turn 180° on a slippery floor: odometry, gyrodometry and IMU
+    /// heading against the true pose.
+    OdometryTest {
+        #[command(flatten)]
+        robot: RobotArgs,
+        /// The floor the simulated robot drives on.
+        #[arg(long, value_enum, default_value_t = FloorKind::Slippery)]
+        floor: FloorKind,
+    },
+    /// Drive the 1 m square with a motion controller on dead reckoning.
+    Square {
+        #[command(flatten)]
+        robot: RobotArgs,
+        /// The motion controller.
+        #[arg(long, value_enum, default_value_t = Controller::PurePursuit)]
+        controller: Controller,
+        /// Times round the square.
+        #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=100))]
+        laps: u32,
+        /// Top speed, m/s.
+        #[arg(long, default_value_t = 0.5)]
+        speed: f64,
+        /// Write trajectory and velocity CSV and PNG files into this directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// A forward-speed step with feed-forward only, PID only and both: rise time, overshoot,
+    /// settling time and steady-state error.
+    StepResponse {
+        #[command(flatten)]
+        robot: RobotArgs,
+        /// The step, m/s.
+        #[arg(long, default_value_t = 0.5)]
+        speed: f64,
+    },
     /// Time particle filter updates on a real scan and map.
     PfBench {
         /// Particle counts, comma-separated.
@@ -124,6 +170,53 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// Which robot the robot tools drive, and how they report.
+#[derive(clap::Args)]
+struct RobotArgs {
+    /// Use the simulated robot (the real one comes with the serial link).
+    #[arg(long)]
+    sim: bool,
+    /// Seed of the simulator's noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+impl RobotArgs {
+    fn require_sim(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.sim,
+            "only the simulated robot is supported so far: pass --sim"
+        );
+        Ok(())
+    }
+}
+
+/// Floors of the simulated robot.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum FloorKind {
+    Carpet,
+    Slippery,
+}
+
+/// Motion controllers on the command line.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Controller {
+    PurePursuit,
+    Pid,
+}
+
+impl From<Controller> for ControllerKind {
+    fn from(c: Controller) -> Self {
+        match c {
+            Controller::PurePursuit => ControllerKind::PurePursuit,
+            Controller::Pid => ControllerKind::Pid,
+        }
+    }
 }
 
 /// Sensor models on the command line.
@@ -210,6 +303,31 @@ fn main() -> ExitCode {
             let counts: Vec<usize> = particles.iter().map(|&n| n as usize).collect();
             cli::pf_bench::run(&log, &map, &counts, threads as usize, json)
         }
+        Command::Calibrate { robot, runs } => robot
+            .require_sim()
+            .and_then(|()| cli::calibrate::run(runs as usize, robot.seed, robot.json)),
+        Command::OdometryTest { robot, floor } => robot.require_sim().and_then(|()| {
+            cli::odometry_test::run(matches!(floor, FloorKind::Slippery), robot.seed, robot.json)
+        }),
+        Command::Square {
+            robot,
+            controller,
+            laps,
+            speed,
+            out,
+        } => robot.require_sim().and_then(|()| {
+            cli::square::run(
+                controller.into(),
+                laps,
+                speed,
+                robot.seed,
+                out.as_deref(),
+                robot.json,
+            )
+        }),
+        Command::StepResponse { robot, speed } => robot
+            .require_sim()
+            .and_then(|()| cli::step_response::run(speed, robot.seed, robot.json)),
     };
     match outcome {
         Ok(true) => ExitCode::SUCCESS,

@@ -1,0 +1,262 @@
+//! Pure pursuit: steer at a point a lookahead distance along the path ahead of the robot's
+//! projection on it, with the course report's gains (Table IV: K_x = 2, L = 1 m, K_w = 4).
+//!
+//! Progress along the path only grows, and the projection is searched a lookahead ahead of it,
+//! so a path that comes back near itself (a closed square) is followed in order. The lookahead
+//! point may not pass a sharp corner until the robot is at it: with L = 1 m a 1 m square would
+//! otherwise be driven as a circle.
+
+use super::path::Track;
+use super::{
+    control_step_s, heading_scaled, stop_speed_cap_mps, turn_in_place, turn_rate_capped,
+    valid_input, ApproachConfig, BodyCommand, FollowStatus, MotionLimits, PathError, Phase,
+    Smoother,
+};
+use crate::geometry::{wrap_angle, Pose2};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of [`PurePursuit`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PurePursuitConfig {
+    /// L: how far along the path, from the robot's projection, the steering point is. Metres.
+    pub lookahead_m: f64,
+    /// K_x: forward speed per metre of distance to the steering point, 1/s.
+    pub forward_gain_per_s: f64,
+    /// K_w: turn rate per radian of heading error to the steering point (and, at the goal, to
+    /// the final heading), 1/s.
+    pub turn_gain_per_s: f64,
+    /// Bounds on the command.
+    pub limits: MotionLimits,
+    /// Stops, the goal and turning in place.
+    pub approach: ApproachConfig,
+}
+
+impl Default for PurePursuitConfig {
+    fn default() -> Self {
+        Self {
+            lookahead_m: 1.0,
+            forward_gain_per_s: 2.0,
+            turn_gain_per_s: 4.0,
+            limits: MotionLimits::default(),
+            approach: ApproachConfig::default(),
+        }
+    }
+}
+
+/// A pure pursuit follower. Built idle; [`PurePursuit::set_path`] starts it.
+#[derive(Debug, Clone)]
+pub struct PurePursuit {
+    config: PurePursuitConfig,
+    track: Option<Track>,
+    phase: Phase,
+    /// Arc length of the robot's projection on the path, metres; never decreases.
+    progress_m: f64,
+    /// Index into the track's stops of the next one to reach.
+    next_stop: usize,
+    turning_in_place: bool,
+    smoother: Smoother,
+}
+
+impl PurePursuit {
+    /// An idle follower.
+    pub fn new(config: PurePursuitConfig) -> Self {
+        Self {
+            config,
+            track: None,
+            phase: Phase::Idle,
+            progress_m: 0.0,
+            next_stop: 0,
+            turning_in_place: false,
+            smoother: Smoother::default(),
+        }
+    }
+
+    /// Its parameters.
+    pub fn config(&self) -> &PurePursuitConfig {
+        &self.config
+    }
+
+    /// Follows `path` from its first pose; the last pose's heading is the goal's. An empty path
+    /// idles. A path with a non-finite pose is refused and the follower idles. The command's
+    /// acceleration limit carries over, so a new path mid-motion does not jerk the robot.
+    pub fn set_path(&mut self, path: &[Pose2]) -> Result<(), PathError> {
+        self.clear();
+        self.track = Track::new(path, self.config.approach.corner_angle_rad, 0.0)?;
+        if self.track.is_some() {
+            self.phase = Phase::Tracking;
+        }
+        Ok(())
+    }
+
+    /// Drops the path: idle, zero command.
+    pub fn clear(&mut self) {
+        self.track = None;
+        self.phase = Phase::Idle;
+        self.progress_m = 0.0;
+        self.next_stop = 0;
+        self.turning_in_place = false;
+    }
+
+    /// Where the follower is on its path.
+    pub fn status(&self) -> FollowStatus {
+        self.phase.status()
+    }
+
+    /// The command for the robot at `pose` (map frame), `dt_s` after the previous update.
+    pub fn update(&mut self, pose: Pose2, dt_s: f64) -> (BodyCommand, FollowStatus) {
+        if !valid_input(pose, dt_s) {
+            return (self.smoother.stop(), self.status());
+        }
+        let raw = match self.phase {
+            Phase::Idle | Phase::Reached => None,
+            Phase::Tracking => self.track_path(pose),
+            Phase::Aligning => self.align(pose),
+        };
+        let command = match raw {
+            Some(raw) => self
+                .smoother
+                .apply(raw, control_step_s(dt_s), &self.config.limits),
+            None => self.smoother.stop(),
+        };
+        (command, self.status())
+    }
+
+    /// Steers at the lookahead point; at the goal, hands over to [`Self::align`].
+    fn track_path(&mut self, pose: Pose2) -> Option<BodyCommand> {
+        let track = self.track.as_ref()?;
+        let approach = &self.config.approach;
+        let lookahead_m = self.config.lookahead_m.max(0.0);
+        let position = pose.position();
+        let stops = track.stops();
+        // Corners the robot has arrived at are behind it; the next stop bounds the lookahead.
+        while self.next_stop + 1 < stops.len() {
+            let corner = stops[self.next_stop];
+            if position.distance_to(track.point(corner)) > approach.corner_tolerance_m {
+                break;
+            }
+            self.progress_m = self.progress_m.max(track.arc_m(corner));
+            self.next_stop += 1;
+        }
+        let stop = stops[self.next_stop];
+        let stop_m = track.arc_m(stop);
+        let window_end_m = (self.progress_m + lookahead_m).min(stop_m);
+        self.progress_m = track
+            .project(position, self.progress_m, window_end_m)
+            .max(self.progress_m);
+
+        let goal = track.point(stop);
+        let at_goal = stop == track.last_index()
+            && stop_m - self.progress_m <= lookahead_m
+            && position.distance_to(goal) <= approach.goal_tolerance_m;
+        if at_goal {
+            self.phase = Phase::at_goal(approach);
+            return self.align(pose);
+        }
+
+        let lookahead_at_m = (self.progress_m + lookahead_m).min(stop_m);
+        let target = track.point_at(lookahead_at_m);
+        let distance_m = position.distance_to(target);
+        let remaining_m = (stop_m - lookahead_at_m) + distance_m;
+        let heading_error = if distance_m > 1e-9 {
+            wrap_angle((target.y - position.y).atan2(target.x - position.x) - pose.theta)
+        } else {
+            0.0
+        };
+        self.turning_in_place = turn_in_place(self.turning_in_place, heading_error, approach);
+        let limits = &self.config.limits;
+        let vx_mps = if self.turning_in_place {
+            0.0
+        } else {
+            let speed = (self.config.forward_gain_per_s * distance_m)
+                .min(stop_speed_cap_mps(remaining_m, limits));
+            heading_scaled(speed, heading_error)
+        };
+        let wz_radps = turn_rate_capped(
+            self.config.turn_gain_per_s * heading_error,
+            heading_error,
+            limits,
+        );
+        Some(BodyCommand { vx_mps, wz_radps })
+    }
+
+    /// Turns in place to the goal's heading; `None` (and latched) once there.
+    fn align(&mut self, pose: Pose2) -> Option<BodyCommand> {
+        if self.phase != Phase::Aligning {
+            return None;
+        }
+        let final_heading = self.track.as_ref()?.final_heading_rad();
+        let error = wrap_angle(final_heading - pose.theta);
+        if error.abs() <= self.config.approach.heading_tolerance_rad {
+            self.phase = Phase::Reached;
+            return None;
+        }
+        let limits = &self.config.limits;
+        let wz_radps = turn_rate_capped(self.config.turn_gain_per_s * error, error, limits);
+        Some(BodyCommand {
+            vx_mps: 0.0,
+            wz_radps,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::scenarios::{cross_track_m, drive, square, Plant};
+
+    #[test]
+    fn defaults_are_the_course_reports_gains() {
+        let c = PurePursuitConfig::default();
+        assert_eq!(
+            (c.forward_gain_per_s, c.lookahead_m, c.turn_gain_per_s),
+            (2.0, 1.0, 4.0)
+        );
+    }
+
+    #[test]
+    fn lookahead_does_not_cut_a_corner_it_has_not_reached() {
+        let mut pp = PurePursuit::new(PurePursuitConfig::default());
+        let path = square(1.0);
+        assert_eq!(pp.set_path(&path), Ok(()));
+        // Half way along the first edge the steering point is the corner, not the next edge.
+        let (command, _) = pp.update(Pose2::new(0.5, 0.0, 0.0), 0.02);
+        assert!(command.wz_radps.abs() < 1e-9, "{command:?}");
+        assert_eq!(pp.next_stop, 0);
+    }
+
+    #[test]
+    fn progress_never_goes_backwards_along_the_path() {
+        let mut pp = PurePursuit::new(PurePursuitConfig::default());
+        let path = [Pose2::new(0.0, 0.0, 0.0), Pose2::new(2.0, 0.0, 0.0)];
+        assert_eq!(pp.set_path(&path), Ok(()));
+        pp.update(Pose2::new(0.8, 0.0, 0.0), 0.02);
+        let progress = pp.progress_m;
+        pp.update(Pose2::new(0.2, 0.0, 0.0), 0.02);
+        assert_eq!(pp.progress_m, progress);
+    }
+
+    #[test]
+    fn longer_lookahead_still_drives_the_square_corners() {
+        let config = PurePursuitConfig {
+            lookahead_m: 3.0,
+            ..PurePursuitConfig::default()
+        };
+        let path = square(1.0);
+        let mut pp = PurePursuit::new(config);
+        assert_eq!(pp.set_path(&path), Ok(()));
+        let run = drive(
+            |pose, dt| pp.update(pose, dt),
+            Pose2::new(0.0, 0.0, 0.0),
+            Plant::Ideal,
+            40.0,
+        );
+        let worst = run
+            .poses
+            .iter()
+            .map(|p| cross_track_m(&path, p.position()))
+            .fold(0.0, f64::max);
+        assert!(worst <= 0.05, "cross-track {worst}");
+        assert_eq!(run.final_status(), FollowStatus::Reached);
+    }
+}

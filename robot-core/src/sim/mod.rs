@@ -1,0 +1,419 @@
+//! The simulated MBot: a world, the motors and wheels, encoders, an IMU and a spinning lidar,
+//! with the real firmware logic (`mbot-firmware`) in the loop at its own rate.
+//!
+//! Deterministic: a seed fixes every noise draw, so a run repeats exactly. It runs as fast as
+//! the caller steps it; one [`Simulator::step`] is one firmware tick.
+
+mod lidar;
+mod plant;
+mod world;
+
+pub use lidar::{Lidar, LidarConfig};
+pub use plant::{Floor, ImuParams, MotorParams};
+pub use world::{Segment, World, WorldError, WorldFile};
+
+use crate::geometry::{wrap_angle, Pose2};
+use crate::scan::LidarScan;
+use mbot_firmware::calibration::WheelCalibration;
+use mbot_firmware::odometry::Kinematics;
+use mbot_firmware::protocol::{Imu, Line, Message};
+use mbot_firmware::{Firmware, FirmwareConfig, Hardware};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+/// Everything about the simulated robot that is not the firmware's own configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Firmware ticks per second (the stock firmware's 220 Hz).
+    pub tick_hz: f64,
+    /// Physics steps per firmware tick.
+    pub substeps: u32,
+    /// The robot's true geometry (the firmware has its own, nominal one).
+    pub body: Kinematics,
+    /// Radius of the robot's footprint for contacts, m.
+    pub robot_radius_m: f64,
+    /// Left and right motors.
+    pub motors: [MotorParams; 2],
+    /// Wheel slip.
+    pub floor: Floor,
+    /// IMU errors.
+    pub imu: ImuParams,
+    /// Whether the robot has an IMU (the firmware then uses its gyro).
+    pub imu_present: bool,
+    /// The lidar; `None` turns it off.
+    pub lidar: Option<LidarConfig>,
+    /// Seed of every noise draw.
+    pub seed: u64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            tick_hz: 220.0,
+            substeps: 5,
+            body: Kinematics::default(),
+            robot_radius_m: 0.1,
+            motors: [MotorParams::default(), MotorParams::right_default()],
+            floor: Floor::default(),
+            imu: ImuParams::default(),
+            imu_present: true,
+            lidar: Some(LidarConfig::default()),
+            seed: 1,
+        }
+    }
+}
+
+impl SimConfig {
+    /// Firmware settings with the calibration a perfect sweep of these motors would give (the
+    /// lines without their bend), so a fresh simulated robot drives straight away.
+    pub fn calibrated_firmware(&self) -> FirmwareConfig {
+        let line = |m: f64, b: f64| Line {
+            slope: m as f32,
+            intercept: b as f32,
+        };
+        FirmwareConfig {
+            calibration: self.motors.map(|m| WheelCalibration {
+                positive: line(m.m_pos, m.b_pos),
+                negative: line(m.m_neg, m.b_neg),
+            }),
+            ..Default::default()
+        }
+    }
+}
+
+/// What one tick produced.
+#[derive(Debug, Clone, Default)]
+pub struct StepOutput {
+    /// The firmware's telemetry (none while it has no timesync).
+    pub telemetry: Option<mbot_firmware::main_loop::TickTelemetry>,
+    /// The firmware's answer to a gains or calibration message.
+    pub echo: Option<Message>,
+    /// A lidar rotation completed during the tick.
+    pub scan: Option<LidarScan>,
+}
+
+/// The simulated robot in its world.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    config: SimConfig,
+    world: World,
+    firmware: Firmware,
+    rng: StdRng,
+    time_us: i64,
+    /// Fractional µs carried between ticks so the tick rate is exact on average.
+    tick_carry: f64,
+    pose: Pose2,
+    wheel_angle_rad: [f64; 2],
+    wheel_speed_radps: [f64; 2],
+    pwm: [f32; 2],
+    body_wz_radps: f64,
+    yaw_drift_rad: f64,
+    lidar: Option<Lidar>,
+    in_contact: bool,
+    contacts: u64,
+    distance_m: f64,
+}
+
+struct SimBoard {
+    now_us: u64,
+    counts: [i64; 2],
+    imu: Option<Imu>,
+    pwm: [f32; 2],
+}
+
+impl Hardware for SimBoard {
+    fn now_us(&mut self) -> u64 {
+        self.now_us
+    }
+    fn encoder_counts(&mut self) -> [i64; 2] {
+        self.counts
+    }
+    fn imu(&mut self) -> Option<Imu> {
+        self.imu
+    }
+    fn set_pwm(&mut self, duty: [f32; 2]) {
+        self.pwm = duty;
+    }
+}
+
+impl Simulator {
+    /// A robot at rest at `start`, its firmware waiting for a timesync.
+    pub fn new(config: SimConfig, firmware: FirmwareConfig, world: World, start: Pose2) -> Self {
+        Simulator {
+            config,
+            world,
+            firmware: Firmware::new(firmware),
+            rng: StdRng::seed_from_u64(config.seed),
+            time_us: 0,
+            tick_carry: 0.0,
+            pose: start,
+            wheel_angle_rad: [0.0; 2],
+            wheel_speed_radps: [0.0; 2],
+            pwm: [0.0; 2],
+            body_wz_radps: 0.0,
+            yaw_drift_rad: 0.0,
+            lidar: config.lidar.map(Lidar::new),
+            in_contact: false,
+            contacts: 0,
+            distance_m: 0.0,
+        }
+    }
+
+    /// Delivers a message from the Pi to the firmware now.
+    pub fn send(&mut self, msg: &Message) {
+        self.firmware.handle(msg, self.time_us as u64);
+    }
+
+    /// Simulated time, µs since the start (the Pi's clock too, in simulation).
+    pub fn time_us(&self) -> i64 {
+        self.time_us
+    }
+
+    /// Where the robot really is.
+    pub fn true_pose(&self) -> Pose2 {
+        self.pose
+    }
+
+    /// How often the robot ran into something.
+    pub fn contacts(&self) -> u64 {
+        self.contacts
+    }
+
+    /// How far the robot really travelled, m.
+    pub fn distance_m(&self) -> f64 {
+        self.distance_m
+    }
+
+    /// The firmware in the loop.
+    pub fn firmware(&self) -> &Firmware {
+        &self.firmware
+    }
+
+    /// The world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The robot's wheel speeds, rad/s, each in the wheel's own sense.
+    pub fn wheel_speeds_radps(&self) -> [f64; 2] {
+        self.wheel_speed_radps
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// One firmware tick: the firmware reads the sensors and sets the motors, then the world
+    /// moves on by one tick period.
+    pub fn step(&mut self) -> StepOutput {
+        let rad_per_tick = f64::from(self.config.body.rad_per_tick());
+        let counts = self
+            .wheel_angle_rad
+            .map(|a| (a / rad_per_tick).floor() as i64);
+        let imu = self.config.imu_present.then(|| self.imu_sample());
+        let mut board = SimBoard {
+            now_us: self.time_us.max(0) as u64,
+            counts,
+            imu,
+            pwm: self.pwm,
+        };
+        let telemetry = self.firmware.tick(&mut board);
+        self.pwm = board.pwm;
+        let echo = self.firmware.take_echo();
+
+        let period_us = 1e6 / self.config.tick_hz.max(1.0) + self.tick_carry;
+        let whole_us = period_us.floor();
+        self.tick_carry = period_us - whole_us;
+        let substeps = self.config.substeps.max(1);
+        let mut scan = None;
+        let mut t_done = 0i64;
+        for k in 1..=substeps {
+            let t_next = (whole_us * f64::from(k) / f64::from(substeps)).round() as i64;
+            self.physics((t_next - t_done) as f64 * 1e-6);
+            t_done = t_next;
+            let now = self.time_us + t_done;
+            if let Some(lidar) = &mut self.lidar {
+                if let Some(s) = lidar.advance(now, self.pose, &self.world, &mut self.rng) {
+                    scan = Some(s);
+                }
+            }
+        }
+        self.time_us += whole_us as i64;
+        StepOutput {
+            telemetry,
+            echo,
+            scan,
+        }
+    }
+
+    fn imu_sample(&mut self) -> Imu {
+        let p = self.config.imu;
+        let gyro_z = self.body_wz_radps
+            + p.gyro_bias_radps
+            + p.gyro_noise_radps * self.rng.sample::<f64, _>(StandardNormal);
+        let yaw = wrap_angle(self.pose.theta + self.yaw_drift_rad);
+        Imu {
+            utime: 0,
+            gyro: [0.0, 0.0, gyro_z as f32],
+            accel: [0.0, 0.0, 9.81],
+            angles_rpy: [0.0, 0.0, yaw as f32],
+            angles_quat: [(yaw / 2.0).cos() as f32, 0.0, 0.0, (yaw / 2.0).sin() as f32],
+            temp: 25.0,
+            ..Default::default()
+        }
+    }
+
+    fn physics(&mut self, dt_s: f64) {
+        if dt_s <= 0.0 {
+            return;
+        }
+        let body = self.config.body;
+        let mut linear = [0.0; 2];
+        for (i, motor) in self.config.motors.iter().enumerate() {
+            let load = 1.0 + motor.load_noise * self.rng.sample::<f64, _>(StandardNormal);
+            let target = motor.steady_speed(f64::from(self.pwm[i])) * load;
+            let alpha = 1.0 - (-dt_s / motor.time_constant_s.max(1e-4)).exp();
+            self.wheel_speed_radps[i] += (target - self.wheel_speed_radps[i]) * alpha;
+            self.wheel_angle_rad[i] += self.wheel_speed_radps[i] * dt_s;
+            linear[i] = self.wheel_speed_radps[i]
+                * f64::from(body.wheel_sign[i])
+                * f64::from(body.wheel_radius_m);
+        }
+        let floor = self.config.floor;
+        let noise =
+            |rng: &mut StdRng| 1.0 + floor.slip_noise * rng.sample::<f64, _>(StandardNormal);
+        let forward_loss = (floor.forward_slip * noise(&mut self.rng)).clamp(0.0, 1.0);
+        let turn_loss = (floor.turn_slip * noise(&mut self.rng)).clamp(0.0, 1.0);
+        let v = (linear[0] + linear[1]) / 2.0 * (1.0 - forward_loss);
+        let w = (linear[1] - linear[0]) / (2.0 * f64::from(body.base_radius_m)) * (1.0 - turn_loss);
+        let mid = self.pose.theta + w * dt_s / 2.0;
+        let next = Pose2::new(
+            self.pose.x + v * dt_s * mid.cos(),
+            self.pose.y + v * dt_s * mid.sin(),
+            wrap_angle(self.pose.theta + w * dt_s),
+        );
+        let blocked = self
+            .world
+            .disc_collides(next.position(), self.config.robot_radius_m);
+        if blocked {
+            // Against a wall the robot can still turn on the spot, not push through.
+            if !self.in_contact {
+                self.contacts += 1;
+            }
+            self.pose.theta = next.theta;
+        } else {
+            self.distance_m += self.pose.position().distance_to(next.position());
+            self.pose = next;
+        }
+        self.in_contact = blocked;
+        self.body_wz_radps = w;
+        self.yaw_drift_rad += self.config.imu.yaw_drift_radps * dt_s;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mbot_firmware::protocol::Twist2D;
+
+    fn open_box() -> WorldFile {
+        WorldFile::parse("start 1 1 0\nwall 0 0 3 0\nwall 3 0 3 2\nwall 3 2 0 2\nwall 0 2 0 0\n")
+            .expect("valid")
+    }
+
+    fn sim(seed: u64) -> Simulator {
+        let w = open_box();
+        Simulator::new(
+            SimConfig {
+                seed,
+                ..Default::default()
+            },
+            SimConfig::default().calibrated_firmware(),
+            w.world,
+            w.start,
+        )
+    }
+
+    fn drive(sim: &mut Simulator, vx: f32, wz: f32, seconds: f64) -> Vec<LidarScan> {
+        let mut scans = Vec::new();
+        let ticks = (seconds * sim.config().tick_hz) as usize;
+        for k in 0..ticks {
+            if k % 22 == 0 {
+                let now = sim.time_us();
+                sim.send(&Message::Timesync { utime: now });
+                sim.send(&Message::VelCmd(Twist2D {
+                    utime: now,
+                    vx,
+                    vy: 0.0,
+                    wz,
+                }));
+            }
+            if let Some(s) = sim.step().scan {
+                scans.push(s);
+            }
+        }
+        scans
+    }
+
+    #[test]
+    fn the_robot_drives_forward_at_the_commanded_speed() {
+        let mut s = sim(1);
+        drive(&mut s, 0.3, 0.0, 2.0);
+        let p = s.true_pose();
+        // ~0.3 m/s for 2 s, less the time to speed up.
+        assert!((1.55..1.6).contains(&p.x), "{p:?}");
+        assert!((p.y - 1.0).abs() < 0.01 && p.theta.abs() < 0.02, "{p:?}");
+        assert_eq!(s.contacts(), 0);
+    }
+
+    #[test]
+    fn the_same_seed_repeats_the_run_exactly_and_another_seed_does_not() {
+        let (mut a, mut b, mut c) = (sim(5), sim(5), sim(6));
+        let scans_a = drive(&mut a, 0.2, 0.5, 1.0);
+        let scans_b = drive(&mut b, 0.2, 0.5, 1.0);
+        drive(&mut c, 0.2, 0.5, 1.0);
+        assert_eq!(a.true_pose(), b.true_pose());
+        assert_eq!(scans_a, scans_b);
+        assert_ne!(a.true_pose(), c.true_pose());
+    }
+
+    #[test]
+    fn the_lidar_turns_at_8_hz_with_360_stamped_beams_skewed_by_motion() {
+        let mut s = sim(2);
+        let scans = drive(&mut s, 0.0, 1.0, 1.0);
+        assert!((7..=9).contains(&scans.len()), "{}", scans.len());
+        let scan = &scans[scans.len() - 1];
+        assert_eq!(scan.beams.len(), 360);
+        let (t0, t1) = scan.time_span_us();
+        assert!((124_000..=126_000).contains(&(t1 - t0 + 347)), "{t0} {t1}");
+        let returns = scan.beams.iter().filter(|b| scan.is_return(b)).count();
+        assert!(returns > 330, "dropouts ~2 %: {returns}");
+    }
+
+    #[test]
+    fn driving_into_a_wall_is_a_contact_and_the_robot_does_not_pass_through() {
+        let mut s = sim(3);
+        drive(&mut s, 0.4, 0.0, 8.0);
+        assert!(s.contacts() >= 1);
+        assert!(s.true_pose().x < 3.0 - 0.1 + 1e-6);
+    }
+
+    #[test]
+    fn without_timesync_the_robot_does_not_move() {
+        let mut s = sim(4);
+        for _ in 0..200 {
+            s.send(&Message::VelCmd(Twist2D {
+                utime: 0,
+                vx: 0.3,
+                vy: 0.0,
+                wz: 0.0,
+            }));
+            assert!(s.step().telemetry.is_none());
+        }
+        assert_eq!(s.true_pose(), Pose2::new(1.0, 1.0, 0.0));
+    }
+}
