@@ -5,10 +5,10 @@
 //! lowest y.
 
 mod map_format;
-mod png_export;
+mod png_format;
 
 pub use map_format::{format_c_double, MapParseError, MapParseErrorKind};
-pub use png_export::PngError;
+pub use png_format::{PngError, PngReadError};
 
 use crate::geometry::Point2;
 use thiserror::Error;

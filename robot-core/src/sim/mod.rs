@@ -416,4 +416,67 @@ mod tests {
         }
         assert_eq!(s.true_pose(), Pose2::new(1.0, 1.0, 0.0));
     }
+
+    const MAZE: &str = include_str!("../../../static/worlds/maze.world");
+    const CONVEX: &str = include_str!("../../../static/worlds/convex.world");
+
+    #[test]
+    fn every_cell_of_the_built_in_maze_is_reachable_from_the_start_with_the_robot_radius() {
+        use crate::geometry::Point2;
+        use crate::planning::{Planner, PlannerConfig};
+        let maze = WorldFile::parse(MAZE).expect("the maze parses");
+        let (lo, hi) = maze.world.bounds();
+        assert!((hi.x - lo.x - 3.05).abs() < 1e-9 && (hi.y - lo.y - 2.44).abs() < 1e-9);
+        let grid = maze.world.rasterize(0.025).expect("rasterizes");
+        let mut planner = Planner::new(&grid, PlannerConfig::default()).expect("planner");
+        for i in 0..5 {
+            for j in 0..4 {
+                let goal = Point2::new(0.305 + 0.61 * f64::from(i), 0.305 + 0.61 * f64::from(j));
+                let path = planner.plan(maze.start.position(), goal);
+                assert!(path.is_ok(), "cell ({i}, {j}): {path:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_lidar_sees_the_maze_walls_from_the_start() {
+        let maze = WorldFile::parse(MAZE).expect("the maze parses");
+        let mut s = Simulator::new(
+            SimConfig::default(),
+            SimConfig::default().calibrated_firmware(),
+            maze.world,
+            maze.start,
+        );
+        let scans = drive(&mut s, 0.0, 0.0, 0.5);
+        let scan = &scans[0];
+        // Straight ahead (beam 0) the first wall is the cell boundary at x = 1.22 (0.915 m away);
+        // straight back the outer wall at x = 0 (0.305 m).
+        let ahead = scan.beams[0].range_m;
+        let behind = scan.beams[180].range_m;
+        assert!((ahead - 0.915).abs() < 0.05 || ahead == 0.0, "{ahead}");
+        assert!((behind - 0.305).abs() < 0.05 || behind == 0.0, "{behind}");
+    }
+
+    #[test]
+    fn the_convex_arena_is_convex_and_holds_its_start() {
+        let arena = WorldFile::parse(CONVEX).expect("the arena parses");
+        let World::Walls(walls) = &arena.world else {
+            panic!("walls")
+        };
+        let p = arena.start.position();
+        for w in walls {
+            let cross = (w.b.x - w.a.x) * (p.y - w.a.y) - (w.b.y - w.a.y) * (p.x - w.a.x);
+            assert!(
+                cross > 0.0,
+                "the start is left of every counter-clockwise wall"
+            );
+        }
+        for (w, next) in walls.iter().zip(walls.iter().cycle().skip(1)) {
+            assert_eq!(w.b, next.a, "the walls close a polygon");
+            let turn =
+                (w.b.x - w.a.x) * (next.b.y - next.a.y) - (w.b.y - w.a.y) * (next.b.x - next.a.x);
+            assert!(turn > 0.0, "every corner turns left: convex");
+        }
+        assert!(!arena.world.disc_collides(p, 0.1));
+    }
 }

@@ -165,6 +165,30 @@ impl World {
         }
     }
 
+    /// The world as a grid of `resolution_m` cells: walls occupied, everything else free. The
+    /// ground truth that maps and coverage are measured against.
+    pub fn rasterize(&self, resolution_m: f64) -> Result<OccupancyGrid, crate::grid::GridError> {
+        if let World::Grid(grid) = self {
+            return Ok(grid.clone());
+        }
+        let (lo, hi) = self.bounds();
+        let margin = 2.0 * resolution_m;
+        let mut grid = OccupancyGrid::around([lo, hi], margin, resolution_m)?;
+        grid.cells_mut().fill(-100);
+        if let World::Walls(walls) = self {
+            for w in walls {
+                let len = w.a.distance_to(w.b);
+                let n = (len / (resolution_m / 4.0)).ceil().max(1.0) as usize;
+                for k in 0..=n {
+                    let t = k as f64 / n as f64;
+                    let p = Point2::new(w.a.x + t * (w.b.x - w.a.x), w.a.y + t * (w.b.y - w.a.y));
+                    grid.set(grid.cell_of(p), 100);
+                }
+            }
+        }
+        Ok(grid)
+    }
+
     /// The world's bounding box: (min, max) corners.
     pub fn bounds(&self) -> (Point2, Point2) {
         match self {
