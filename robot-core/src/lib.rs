@@ -1,5 +1,6 @@
 //! The MBot's autonomy algorithms: geometry, occupancy grids, obstacle distances, planning,
-//! mapping, localization and SLAM, and the readers of the logs they are measured on.
+//! mapping, localization and SLAM, motion control, the simulated robot (with the firmware's
+//! logic in the loop), and the readers of the logs they are measured on.
 //!
 //! Pure, deterministic and synchronous: no async runtime, no hardware, no I/O beyond parsing
 //! bytes and text, so every algorithm is callable from a unit test.
