@@ -4,6 +4,18 @@
 use crate::protocol::Line;
 use libm::fabsf;
 
+impl Line {
+    /// What a DC motor's line can be: more duty, more speed; a little static friction, never
+    /// more than half the duty. Checked on a fit and on a calibration the Pi sends.
+    pub fn is_plausible(&self) -> bool {
+        self.slope.is_finite()
+            && self.slope > 0.0
+            && self.intercept.is_finite()
+            && self.intercept > -0.05
+            && self.intercept < 0.5
+    }
+}
+
 /// One sweep step: the duty applied and the wheel speed it settled at.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SweepPoint {

@@ -59,8 +59,13 @@ impl Pid {
         self.derivative = 0.0;
     }
 
-    /// One step; `limit` bounds the output symmetrically.
-    pub fn update(&mut self, setpoint: f32, measured: f32, dt_s: f32, limit: f32) -> f32 {
+    /// One step, the output bounded to `lo..=hi`. The integral grows only while the output is
+    /// not pinned at a bound in the error's direction (anti-windup against the real limits).
+    /// Non-finite inputs or a non-positive step leave the state alone and give 0.
+    pub fn update(&mut self, setpoint: f32, measured: f32, dt_s: f32, lo: f32, hi: f32) -> f32 {
+        if !(setpoint.is_finite() && measured.is_finite() && dt_s.is_finite() && dt_s > 0.0) {
+            return 0.0;
+        }
         let error = setpoint - measured;
         if let Some(last) = self.last_measured {
             let raw = -(measured - last) / dt_s;
@@ -68,14 +73,14 @@ impl Pid {
             self.derivative += alpha * (raw - self.derivative);
         }
         self.last_measured = Some(measured);
-        let unsaturated =
-            self.gains.kp * error + self.gains.ki * self.integral + self.gains.kd * self.derivative;
-        let saturated_same_way = fabsf(unsaturated) >= limit && unsaturated * error > 0.0;
-        if !saturated_same_way {
-            self.integral += error * dt_s;
+        let g = self.gains;
+        let output = |integral: f32| g.kp * error + g.ki * integral + g.kd * self.derivative;
+        let candidate = self.integral + error * dt_s;
+        let pinned = |u: f32| (u >= hi && error > 0.0) || (u <= lo && error < 0.0);
+        if !pinned(output(candidate)) {
+            self.integral = candidate;
         }
-        (self.gains.kp * error + self.gains.ki * self.integral + self.gains.kd * self.derivative)
-            .clamp(-limit, limit)
+        output(self.integral).clamp(lo, hi)
     }
 }
 
@@ -124,6 +129,8 @@ pub struct ControllerConfig {
     pub decel_mps2: f32,
     /// Most the angular PID may add to the commanded turn rate, rad/s.
     pub angular_correction_max_radps: f32,
+    /// Time constant of the low-pass on the measured wheel speeds the PIDs close on, s.
+    pub measured_speed_tau_s: f32,
 }
 
 impl Default for ControllerConfig {
@@ -143,6 +150,7 @@ impl Default for ControllerConfig {
             accel_mps2: 15.0,
             decel_mps2: 1.0,
             angular_correction_max_radps: 2.0,
+            measured_speed_tau_s: 0.02,
         }
     }
 }
@@ -161,6 +169,8 @@ impl ControllerConfig {
             && self.decel_mps2 <= 100.0
             && self.angular_correction_max_radps.is_finite()
             && self.angular_correction_max_radps >= 0.0
+            && self.measured_speed_tau_s.is_finite()
+            && (0.0..=1.0).contains(&self.measured_speed_tau_s)
     }
 
     /// These settings with the gains of a gains message.
@@ -191,6 +201,8 @@ pub struct LoopState {
     pub cmd_filtered: [f32; 2],
     /// Wheel speed setpoints, rad/s.
     pub wheel_target: [f32; 2],
+    /// Wheel speeds the PIDs closed on (low-passed), rad/s.
+    pub wheel_measured: [f32; 2],
     /// Duty applied.
     pub pwm: [f32; 2],
 }
@@ -203,6 +215,7 @@ pub struct WheelSpeedController {
     wz: SlewFilter,
     angular: Pid,
     wheels: [Pid; 2],
+    measured: [f32; 2],
 }
 
 impl WheelSpeedController {
@@ -214,6 +227,7 @@ impl WheelSpeedController {
             wz: SlewFilter::default(),
             angular: Pid::new(config.angular),
             wheels: [Pid::new(config.wheel); 2],
+            measured: [0.0; 2],
         }
     }
 
@@ -237,6 +251,7 @@ impl WheelSpeedController {
         self.wz.set(0.0);
         self.angular.reset();
         self.wheels.iter_mut().for_each(Pid::reset);
+        self.measured = [0.0; 2];
     }
 
     /// One step from a body command. `measured_wheels` are wheel speeds in their own senses and
@@ -257,21 +272,23 @@ impl WheelSpeedController {
         let wz = self
             .wz
             .update(cmd[1], c.accel_mps2 / rim, c.decel_mps2 / rim, dt_s);
+        let at_rest = vx == 0.0 && wz == 0.0;
         let closed_loop = !matches!(c.mode, ControlMode::FeedForward);
-        let wz_target = if closed_loop && (wz != 0.0 || vx != 0.0) {
+        let wz_target = if closed_loop && !at_rest {
             let lim = c.angular_correction_max_radps;
-            wz + self.angular.update(wz, measured_wz, dt_s, lim)
+            wz + self.angular.update(wz, measured_wz, dt_s, -lim, lim)
         } else {
             self.angular.reset();
             wz
         };
         let target = kin.wheels_from_body(vx, wz_target);
-        let mut state = self.step_wheels(target, measured_wheels, calibration, dt_s);
+        let mut state = self.drive_wheels(target, measured_wheels, calibration, dt_s, at_rest);
         state.cmd_filtered = [vx, wz];
         state
     }
 
-    /// One step from wheel speed setpoints (the motor-velocity topic, or after kinematics).
+    /// One step from wheel speed setpoints (the motor-velocity topic). The body filters are
+    /// reset, so a later body command ramps from rest.
     pub fn step_wheels(
         &mut self,
         target: [f32; 2],
@@ -279,9 +296,37 @@ impl WheelSpeedController {
         calibration: &[WheelCalibration; 2],
         dt_s: f32,
     ) -> LoopState {
+        self.vx.set(0.0);
+        self.wz.set(0.0);
+        self.angular.reset();
+        self.drive_wheels(
+            target,
+            measured_wheels,
+            calibration,
+            dt_s,
+            target == [0.0; 2],
+        )
+    }
+
+    fn drive_wheels(
+        &mut self,
+        target: [f32; 2],
+        measured_wheels: [f32; 2],
+        calibration: &[WheelCalibration; 2],
+        dt_s: f32,
+        at_rest: bool,
+    ) -> LoopState {
+        let tau = self.config.measured_speed_tau_s.max(0.0);
+        let alpha = if dt_s > 0.0 { dt_s / (tau + dt_s) } else { 0.0 };
         let mut pwm = [0.0; 2];
         for i in 0..2 {
-            if target[i] == 0.0 && self.vx.value() == 0.0 && self.wz.value() == 0.0 {
+            let m = measured_wheels[i];
+            if m.is_finite() {
+                // One encoder count per tick is ~0.37 rad/s at 220 Hz: the raw speed is mostly
+                // quantisation, so the PIDs see it low-passed.
+                self.measured[i] += alpha * (m - self.measured[i]);
+            }
+            if at_rest || !target[i].is_finite() {
                 // At rest: no duty and no integral creeping the robot forward.
                 self.wheels[i].reset();
                 continue;
@@ -290,15 +335,21 @@ impl WheelSpeedController {
                 ControlMode::Pid => 0.0,
                 _ => calibration[i].duty_for(target[i]),
             };
+            let ff = if ff.is_finite() {
+                ff.clamp(-1.0, 1.0)
+            } else {
+                0.0
+            };
             let fb = match self.config.mode {
                 ControlMode::FeedForward => 0.0,
-                _ => self.wheels[i].update(target[i], measured_wheels[i], dt_s, 2.0),
+                _ => self.wheels[i].update(target[i], self.measured[i], dt_s, -1.0 - ff, 1.0 - ff),
             };
             pwm[i] = (ff + fb).clamp(-1.0, 1.0);
         }
         LoopState {
             cmd_filtered: [self.vx.value(), self.wz.value()],
             wheel_target: target,
+            wheel_measured: self.measured,
             pwm,
         }
     }
@@ -345,7 +396,7 @@ mod tests {
         // Plant: y = u − 0.3 (a constant disturbance).
         let mut y = 0.0;
         for _ in 0..2000 {
-            let u = pid.update(1.0, y, 0.01, 10.0);
+            let u = pid.update(1.0, y, 0.01, -10.0, 10.0);
             y += (u - 0.3 - y) * 0.1;
         }
         assert!((y - 1.0).abs() < 1e-3, "{y}");
@@ -359,10 +410,10 @@ mod tests {
             kd: 0.0,
         });
         for _ in 0..1000 {
-            assert!(pid.update(100.0, 0.0, 0.01, 1.0) <= 1.0);
+            assert!(pid.update(100.0, 0.0, 0.01, -1.0, 1.0) <= 1.0);
         }
         // Once the error flips, the output follows at once instead of unwinding for seconds.
-        let out = pid.update(0.0, 1.0, 0.01, 1.0);
+        let out = pid.update(0.0, 1.0, 0.01, -1.0, 1.0);
         assert!(out < 0.0, "{out}");
     }
 
@@ -373,8 +424,8 @@ mod tests {
             ki: 0.0,
             kd: 1.0,
         });
-        pid.update(0.0, 0.0, 0.01, 10.0);
-        assert_eq!(pid.update(5.0, 0.0, 0.01, 10.0), 0.0);
+        pid.update(0.0, 0.0, 0.01, -10.0, 10.0);
+        assert_eq!(pid.update(5.0, 0.0, 0.01, -10.0, 10.0), 0.0);
     }
 
     fn calibration() -> [WheelCalibration; 2] {
@@ -434,5 +485,47 @@ mod tests {
         cfg.decel_mps2 = 1.0;
         cfg.angular.ki = -1.0;
         assert!(!cfg.is_sane());
+    }
+
+    #[test]
+    fn the_wheel_integral_does_not_wind_up_while_the_duty_is_pinned_at_full() {
+        let mut c = WheelSpeedController::new(ControllerConfig {
+            wheel: PidGains {
+                kp: 0.35,
+                ki: 2.0,
+                kd: 0.0,
+            },
+            ..Default::default()
+        });
+        let cal = calibration();
+        // A motor that tops out at 18 rad/s: asking for 19 pins the duty at 1 for 2 s.
+        let mut speed = 0.0f32;
+        let mut step = |c: &mut WheelSpeedController, target: f32| {
+            let s = c.step_wheels([target, target], [speed, speed], &cal, 0.005);
+            let steady = ((s.pwm[0].abs() - 0.1).max(0.0) / 0.05).min(18.0) * s.pwm[0].signum();
+            speed += (steady - speed) * 0.1;
+            s
+        };
+        for _ in 0..400 {
+            step(&mut c, 19.0);
+        }
+        // Then 12 rad/s: the wheel must get there within 0.3 s, not unwind for seconds.
+        for _ in 0..60 {
+            step(&mut c, 12.0);
+        }
+        assert!((speed - 12.0).abs() < 0.5, "{speed}");
+    }
+
+    #[test]
+    fn a_non_finite_measurement_leaves_the_pid_usable() {
+        let mut pid = Pid::new(PidGains {
+            kp: 1.0,
+            ki: 1.0,
+            kd: 0.1,
+        });
+        assert_eq!(pid.update(1.0, f32::NAN, 0.01, -1.0, 1.0), 0.0);
+        assert_eq!(pid.update(1.0, 0.0, 0.0, -1.0, 1.0), 0.0);
+        let out = pid.update(1.0, 0.0, 0.01, -1.0, 1.0);
+        assert!(out.is_finite() && out > 0.9);
     }
 }

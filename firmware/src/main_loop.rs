@@ -4,8 +4,10 @@
 use crate::calibration::WheelCalibration;
 use crate::control::{ControllerConfig, WheelSpeedController};
 use crate::odometry::{Kinematics, Odometry, OdometryConfig, OdometryInput};
+use crate::protocol::Line;
 use crate::protocol::{
-    CalibrationMsg, Encoders, Gains, Imu, Message, MotorPwm, MotorVel, Pose2D, Telemetry, Twist2D,
+    Analog, CalibrationMsg, Encoders, Gains, Imu, Message, MotorPwm, MotorVel, Pose2D, Telemetry,
+    Twist2D,
 };
 
 /// What the loop needs from the board (or the simulator).
@@ -18,6 +20,10 @@ pub trait Hardware {
     fn imu(&mut self) -> Option<Imu>;
     /// Sets the motor duties, −1…1 (left, right).
     fn set_pwm(&mut self, duty: [f32; 2]);
+    /// The analog inputs (battery on channel 3), if the board reads them.
+    fn analog(&mut self) -> Option<Analog> {
+        None
+    }
 }
 
 /// Safety timeouts.
@@ -72,7 +78,7 @@ enum Command {
 }
 
 /// The messages one tick publishes, in the stock firmware's order plus botlab's telemetry.
-pub type TickTelemetry = [Message; 7];
+pub type TickTelemetry = [Message; 8];
 
 /// The firmware's state.
 #[derive(Debug, Clone)]
@@ -89,6 +95,8 @@ pub struct Firmware {
     last_counts: Option<[i64; 2]>,
     /// Added to the hardware counts (the encoder-reset topic).
     count_offset: [i64; 2],
+    /// Counts asked for by an encoder reset, applied at the next tick's reading.
+    pending_count_reset: Option<[i64; 2]>,
     /// Set by a gains or calibration message: echo what was applied on the next tick.
     pending_echo: Option<Message>,
 }
@@ -107,6 +115,7 @@ impl Firmware {
             last_tick_us: None,
             last_counts: None,
             count_offset: [0; 2],
+            pending_count_reset: None,
             pending_echo: None,
         }
     }
@@ -141,15 +150,7 @@ impl Firmware {
                 self.odometry.reset(p.x, p.y, p.theta);
             }
             Message::EncodersReset(e) => {
-                if let Some(raw) = self
-                    .last_counts
-                    .map(|c| [c[0] - self.count_offset[0], c[1] - self.count_offset[1]])
-                {
-                    self.count_offset = [e.ticks[0] - raw[0], e.ticks[1] - raw[1]];
-                    self.last_counts = Some([e.ticks[0], e.ticks[1]]);
-                } else {
-                    self.count_offset = [e.ticks[0], e.ticks[1]];
-                }
+                self.pending_count_reset = Some([e.ticks[0], e.ticks[1]]);
             }
             Message::Gains(g) => {
                 let candidate = self.config.controller.with_gains(&g);
@@ -162,13 +163,7 @@ impl Firmware {
                 self.pending_echo = Some(Message::Gains(self.gains()));
             }
             Message::Calibration(c) => {
-                let lines = c.positive.iter().chain(&c.negative);
-                if lines.clone().all(|l| {
-                    l.slope.is_finite()
-                        && l.slope > 0.0
-                        && l.intercept.is_finite()
-                        && l.intercept.abs() < 0.5
-                }) {
+                if c.positive.iter().chain(&c.negative).all(Line::is_plausible) {
                     for i in 0..2 {
                         self.config.calibration[i] = WheelCalibration {
                             positive: c.positive[i],
@@ -205,10 +200,11 @@ impl Firmware {
         }
     }
 
-    /// Takes the echo of the last gains or calibration message, if one is due.
-    pub fn take_echo(&mut self) -> Option<Message> {
+    /// Takes the echo of the last gains or calibration message, if one is due, stamped at local
+    /// time `now_us`.
+    pub fn take_echo(&mut self, now_us: u64) -> Option<Message> {
         self.pending_echo.take().map(|mut m| {
-            let utime = self.unix_offset_us;
+            let utime = self.unix_offset_us.wrapping_add(now_us as i64);
             match &mut m {
                 Message::Gains(g) => g.utime = utime,
                 Message::Calibration(c) => c.utime = utime,
@@ -224,6 +220,11 @@ impl Firmware {
     pub fn tick<H: Hardware>(&mut self, hw: &mut H) -> Option<TickTelemetry> {
         let now = hw.now_us();
         let raw = hw.encoder_counts();
+        if let Some(wanted) = self.pending_count_reset.take() {
+            self.count_offset = [wanted[0] - raw[0], wanted[1] - raw[1]];
+            // The reset is not motion: the next delta starts from the new counts.
+            self.last_counts = Some(wanted);
+        }
         let counts = [raw[0] + self.count_offset[0], raw[1] + self.count_offset[1]];
         let imu = hw.imu();
         let dt_us = self.last_tick_us.map_or(0, |t| now.saturating_sub(t));
@@ -245,7 +246,11 @@ impl Firmware {
         );
         let wheels = kin.wheel_speeds(delta, dt_s);
         let (vx, wz_wheels) = kin.body_from_wheels(wheels);
-        let measured_wz = imu.map_or(wz_wheels, |m| m.gyro[2]);
+        // One bad gyro sample must not poison the angular PID: fall back on the wheels.
+        let measured_wz = imu
+            .map(|m| m.gyro[2])
+            .filter(|w| w.is_finite())
+            .unwrap_or(wz_wheels);
 
         let synced = self
             .last_timesync_us
@@ -295,7 +300,12 @@ impl Firmware {
                 }
             }
         };
+        let mut state = state;
+        if !state.pwm.iter().all(|p| p.is_finite()) {
+            state.pwm = [0.0; 2];
+        }
         hw.set_pwm(state.pwm);
+        let analog = hw.analog();
         if !synced {
             return None;
         }
@@ -341,10 +351,17 @@ impl Firmware {
                 cmd_filtered: state.cmd_filtered,
                 measured: [vx, measured_wz],
                 wheel_target: state.wheel_target,
-                wheel_measured: wheels,
+                wheel_measured: state.wheel_measured,
                 pwm: state.pwm,
                 flags,
             }),
+            Message::AnalogIn(analog.map_or(
+                Analog {
+                    utime,
+                    ..Default::default()
+                },
+                |a| Analog { utime, ..a },
+            )),
         ])
     }
 
@@ -373,6 +390,7 @@ mod tests {
         counts: [f64; 2],
         pwm: [f32; 2],
         speed: [f32; 2],
+        gyro_z: Option<f32>,
     }
 
     impl Hardware for IdealBoard {
@@ -383,10 +401,19 @@ mod tests {
             [self.counts[0] as i64, self.counts[1] as i64]
         }
         fn imu(&mut self) -> Option<Imu> {
-            None
+            self.gyro_z.map(|g| Imu {
+                gyro: [0.0, 0.0, g],
+                ..Default::default()
+            })
         }
         fn set_pwm(&mut self, duty: [f32; 2]) {
             self.pwm = duty;
+        }
+        fn analog(&mut self) -> Option<Analog> {
+            Some(Analog {
+                volts: [0.0, 0.0, 0.0, 11.1],
+                ..Default::default()
+            })
         }
     }
 
@@ -397,7 +424,21 @@ mod tests {
                 counts,
                 pwm: [0.5; 2],
                 speed: [0.0; 2],
+                gyro_z: None,
             }
+        }
+
+        /// Runs `ticks` ticks of 5 ms, re-sending `cmd` and a timesync every tick.
+        fn run(&mut self, fw: &mut Firmware, cmd: &Message, ticks: usize) -> Option<TickTelemetry> {
+            let kin = fw.config().kinematics;
+            let mut last = None;
+            for _ in 0..ticks {
+                fw.handle(&Message::Timesync { utime: 0 }, self.now_us);
+                fw.handle(cmd, self.now_us);
+                last = fw.tick(self);
+                self.advance(5000, &kin);
+            }
+            last
         }
 
         fn advance(&mut self, dt_us: u64, kin: &Kinematics) {
@@ -527,12 +568,12 @@ mod tests {
         fw.handle(&Message::Gains(g), 0);
         assert_eq!(fw.config().controller.wheel.kp, 0.5);
         assert_eq!(fw.config().controller.mode, ControlMode::Pid);
-        assert!(matches!(fw.take_echo(), Some(Message::Gains(e)) if e.wheel == [0.5, 0.1, 0.0]));
+        assert!(matches!(fw.take_echo(0), Some(Message::Gains(e)) if e.wheel == [0.5, 0.1, 0.0]));
         g.wheel[0] = f32::INFINITY;
         fw.handle(&Message::Gains(g), 0);
         assert_eq!(fw.config().controller.wheel.kp, 0.5);
-        assert!(matches!(fw.take_echo(), Some(Message::Gains(e)) if e.wheel[0] == 0.5));
-        assert!(fw.take_echo().is_none());
+        assert!(matches!(fw.take_echo(0), Some(Message::Gains(e)) if e.wheel[0] == 0.5));
+        assert!(fw.take_echo(0).is_none());
     }
 
     #[test]
@@ -607,5 +648,76 @@ mod tests {
         };
         assert_eq!(&e.ticks[..2], &[10, 20]);
         assert_eq!(&e.delta_ticks[..2], &[0, 0]);
+    }
+
+    #[test]
+    fn a_non_finite_gyro_sample_does_not_poison_the_motors() {
+        let mut fw = Firmware::new(config());
+        let mut hw = IdealBoard::new(0, [0.0; 2]);
+        hw.gyro_z = Some(0.0);
+        hw.run(&mut fw, &vel(0.2, 0.5), 50);
+        hw.gyro_z = Some(f32::NAN);
+        hw.run(&mut fw, &vel(0.2, 0.5), 1);
+        hw.gyro_z = Some(0.5);
+        hw.run(&mut fw, &vel(0.2, 0.5), 50);
+        assert!(
+            hw.pwm.iter().all(|p| p.is_finite() && p.abs() > 0.05),
+            "{:?}",
+            hw.pwm
+        );
+    }
+
+    #[test]
+    fn a_zero_wheel_speed_command_after_a_body_command_stops_the_motors() {
+        let mut fw = Firmware::new(config());
+        let mut hw = IdealBoard::new(0, [0.0; 2]);
+        hw.run(&mut fw, &vel(0.3, 0.0), 100);
+        assert!(hw.pwm[0] > 0.1);
+        let zero = Message::MotorVelCmd(MotorVel {
+            utime: 0,
+            velocity: [0.0; 3],
+        });
+        hw.run(&mut fw, &zero, 1);
+        assert_eq!(hw.pwm, [0.0; 2]);
+    }
+
+    #[test]
+    fn an_encoder_reset_before_the_first_tick_sets_the_counts() {
+        let mut fw = Firmware::new(config());
+        let mut hw = IdealBoard::new(0, [500.0, -300.0]);
+        fw.handle(
+            &Message::EncodersReset(Encoders {
+                ticks: [0, 0, 0],
+                ..Default::default()
+            }),
+            0,
+        );
+        let t = hw.run(&mut fw, &vel(0.0, 0.0), 1);
+        let Some(Message::Encoders(e)) = t.map(|t| t[0]) else {
+            panic!("telemetry")
+        };
+        assert_eq!(&e.ticks[..2], &[0, 0]);
+    }
+
+    #[test]
+    fn echoes_are_stamped_at_the_time_they_leave() {
+        let mut fw = Firmware::new(config());
+        fw.handle(&Message::Timesync { utime: 1_000_000 }, 500);
+        fw.handle(&Message::Gains(fw.gains()), 600);
+        let Some(Message::Gains(g)) = fw.take_echo(2_500) else {
+            panic!("echo")
+        };
+        assert_eq!(g.utime, 1_002_000);
+    }
+
+    #[test]
+    fn every_tick_publishes_the_battery_like_the_stock_firmware() {
+        let mut fw = Firmware::new(config());
+        let mut hw = IdealBoard::new(0, [0.0; 2]);
+        let t = hw.run(&mut fw, &vel(0.0, 0.0), 2);
+        let Some(Message::AnalogIn(a)) = t.map(|t| t[7]) else {
+            panic!("telemetry")
+        };
+        assert_eq!(a.volts[3], 11.1);
     }
 }

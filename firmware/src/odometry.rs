@@ -90,6 +90,9 @@ pub struct OdometryConfig {
     pub heading: HeadingSource,
     /// Gyrodometry switches to the gyro when |ω_gyro − ω_wheels| reaches this, rad/s.
     pub gyro_threshold_radps: f32,
+    /// Both rates are averaged over about this long before they are compared, s: one encoder
+    /// count over one 220 Hz tick is already 0.1 rad/s of turn rate.
+    pub compare_window_s: f32,
 }
 
 impl Default for OdometryConfig {
@@ -97,6 +100,7 @@ impl Default for OdometryConfig {
         OdometryConfig {
             heading: HeadingSource::Gyrodometry,
             gyro_threshold_radps: 0.125,
+            compare_window_s: 0.05,
         }
     }
 }
@@ -130,6 +134,9 @@ pub struct Odometry {
     pub wz_radps: f32,
     /// IMU yaw when the pose was last set, so the IMU heading is relative to it.
     imu_yaw_offset: Option<f32>,
+    /// Low-passed turn rates of the wheels and the gyro, for gyrodometry's comparison.
+    wz_wheels_avg: f32,
+    wz_gyro_avg: f32,
 }
 
 impl Odometry {
@@ -143,6 +150,8 @@ impl Odometry {
             vx_mps: 0.0,
             wz_radps: 0.0,
             imu_yaw_offset: None,
+            wz_wheels_avg: 0.0,
+            wz_gyro_avg: 0.0,
         }
     }
 
@@ -167,7 +176,12 @@ impl Odometry {
         let (vx, wz_wheels) = kin.body_from_wheels(kin.wheel_speeds(input.delta_ticks, input.dt_s));
         let dtheta = match (self.config.heading, input.gyro_z_radps, input.imu_yaw_rad) {
             (HeadingSource::Gyrodometry, Some(gyro), _) if gyro.is_finite() => {
-                if fabsf(gyro - wz_wheels) >= self.config.gyro_threshold_radps {
+                let tau = self.config.compare_window_s.max(0.0);
+                let alpha = input.dt_s / (tau + input.dt_s);
+                self.wz_wheels_avg += alpha * (wz_wheels - self.wz_wheels_avg);
+                self.wz_gyro_avg += alpha * (gyro - self.wz_gyro_avg);
+                if fabsf(self.wz_gyro_avg - self.wz_wheels_avg) >= self.config.gyro_threshold_radps
+                {
                     gyro * input.dt_s
                 } else {
                     wz_wheels * input.dt_s
@@ -272,29 +286,47 @@ mod tests {
     #[test]
     fn gyrodometry_trusts_the_gyro_only_when_the_wheels_disagree() {
         let kin = Kinematics::default();
+        let run = |gyro: f32| {
+            let mut odo = Odometry::new(OdometryConfig::default());
+            for _ in 0..220 {
+                odo.update(
+                    &kin,
+                    OdometryInput {
+                        delta_ticks: [10, -10],
+                        dt_s: 1.0 / 220.0,
+                        gyro_z_radps: Some(gyro),
+                        imu_yaw_rad: None,
+                    },
+                );
+            }
+            odo.theta_rad
+        };
+        // Wheels say straight, the gyro 0.1 rad/s: below the threshold, the wheels win.
+        assert_eq!(run(0.1), 0.0);
+        // The gyro says 0.5 rad/s (a wheel slipped): once the averages part, the gyro wins.
+        let theta = run(0.5);
+        assert!((0.4..=0.5).contains(&theta), "{theta}");
+    }
+
+    #[test]
+    fn encoder_quantisation_alone_does_not_switch_gyrodometry_to_the_gyro() {
+        let kin = Kinematics::default();
         let mut odo = Odometry::new(OdometryConfig::default());
-        // Wheels say straight; the gyro says 0.1 rad/s: below the threshold, wheels win.
-        odo.update(
-            &kin,
-            OdometryInput {
-                delta_ticks: [10, -10],
-                dt_s: 0.1,
-                gyro_z_radps: Some(0.1),
-                imu_yaw_rad: None,
-            },
-        );
-        assert_eq!(odo.theta_rad, 0.0);
-        // The gyro says 0.5 rad/s (a wheel slipped): the gyro wins.
-        odo.update(
-            &kin,
-            OdometryInput {
-                delta_ticks: [10, -10],
-                dt_s: 0.1,
-                gyro_z_radps: Some(0.5),
-                imu_yaw_rad: None,
-            },
-        );
-        assert!((odo.theta_rad - 0.05).abs() < 1e-6);
+        // Driving straight: the wheels' counts differ by ±2 from tick to tick (0.2 rad/s of
+        // apparent turn each tick, 0 on average); the gyro has a small bias.
+        for k in 0..2200 {
+            let jitter = if k % 2 == 0 { 1 } else { -1 };
+            odo.update(
+                &kin,
+                OdometryInput {
+                    delta_ticks: [12 + jitter, -(12 - jitter)],
+                    dt_s: 1.0 / 220.0,
+                    gyro_z_radps: Some(0.003),
+                    imu_yaw_rad: None,
+                },
+            );
+        }
+        assert!(odo.theta_rad.abs() < 1e-3, "{}", odo.theta_rad);
     }
 
     #[test]

@@ -1022,8 +1022,8 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
         let msgs = every_topic();
         let mut decoder = Decoder::new();
-        let mut found = 0u32;
-        let mut sent = 0u32;
+        let mut decoded = std::vec::Vec::new();
+        let mut sent = std::vec::Vec::new();
         for round in 0..20_000 {
             let noise: u8 = rng.random();
             // Bias the noise towards sync and version bytes to exercise false starts.
@@ -1032,16 +1032,17 @@ mod tests {
                 1 => VERSION,
                 _ => rng.random(),
             };
-            decoder.feed(&[byte], |_| found += 1);
+            decoder.feed(&[byte], |m| decoded.push(m));
             if round % 100 == 0 {
-                let (f, n) = encode(&msgs[(round / 100) % msgs.len()]);
-                // Garbage can eat a frame only when it ends in a false sync that swallows
-                // the frame's start; flush with a non-sync byte first.
-                decoder.feed(&[0x00], |_| found += 1);
-                decoder.feed(&f[..n], |_| found += 1);
-                sent += 1;
+                let msg = msgs[(round / 100) % msgs.len()];
+                let (f, n) = encode(&msg);
+                decoder.feed(&f[..n], |m| decoded.push(m));
+                sent.push(msg);
             }
         }
-        assert!(found >= sent, "found {found} of {sent}");
+        // Every frame sent comes out, in order (noise could add frames of its own).
+        let mut found = decoded.iter();
+        let missing = sent.iter().filter(|m| !found.any(|d| d == *m)).count();
+        assert_eq!(missing, 0, "frames lost in the noise");
     }
 }

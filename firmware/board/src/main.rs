@@ -174,7 +174,7 @@ fn main() -> ! {
                     tx.push(msg);
                 }
             }
-            if let Some(echo) = firmware.take_echo() {
+            if let Some(echo) = firmware.take_echo(board.now_us()) {
                 tx.push(&echo);
             }
         }

@@ -16,7 +16,7 @@ use crate::geometry::{wrap_angle, Pose2};
 use crate::scan::LidarScan;
 use mbot_firmware::calibration::WheelCalibration;
 use mbot_firmware::odometry::Kinematics;
-use mbot_firmware::protocol::{Imu, Line, Message};
+use mbot_firmware::protocol::{Analog, Imu, Line, Message};
 use mbot_firmware::{Firmware, FirmwareConfig, Hardware};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -110,7 +110,9 @@ pub struct Simulator {
     wheel_speed_radps: [f64; 2],
     pwm: [f32; 2],
     body_wz_radps: f64,
-    yaw_drift_rad: f64,
+    /// The IMU's fused yaw: the true turn integrated with the part of the gyro's bias and noise
+    /// its fusion leaves.
+    imu_yaw_rad: f64,
     lidar: Option<Lidar>,
     in_contact: bool,
     contacts: u64,
@@ -124,6 +126,10 @@ struct SimBoard {
     pwm: [f32; 2],
 }
 
+/// The battery's open-circuit voltage and its sag at full duty on both motors, V.
+const BATTERY_V: f32 = 11.1;
+const BATTERY_SAG_V: f32 = 0.6;
+
 impl Hardware for SimBoard {
     fn now_us(&mut self) -> u64 {
         self.now_us
@@ -136,6 +142,16 @@ impl Hardware for SimBoard {
     }
     fn set_pwm(&mut self, duty: [f32; 2]) {
         self.pwm = duty;
+    }
+    fn analog(&mut self) -> Option<Analog> {
+        let load = (self.pwm[0].abs() + self.pwm[1].abs()) / 2.0;
+        let volts = BATTERY_V - BATTERY_SAG_V * load;
+        // Raw ADC counts are not simulated; the battery voltage is.
+        Some(Analog {
+            utime: 0,
+            raw: [0; 4],
+            volts: [0.0, 0.0, 0.0, volts],
+        })
     }
 }
 
@@ -154,7 +170,7 @@ impl Simulator {
             wheel_speed_radps: [0.0; 2],
             pwm: [0.0; 2],
             body_wz_radps: 0.0,
-            yaw_drift_rad: 0.0,
+            imu_yaw_rad: start.theta,
             lidar: config.lidar.map(Lidar::new),
             in_contact: false,
             contacts: 0,
@@ -223,7 +239,7 @@ impl Simulator {
         };
         let telemetry = self.firmware.tick(&mut board);
         self.pwm = board.pwm;
-        let echo = self.firmware.take_echo();
+        let echo = self.firmware.take_echo(board.now_us);
 
         let period_us = 1e6 / self.config.tick_hz.max(1.0) + self.tick_carry;
         let whole_us = period_us.floor();
@@ -255,7 +271,7 @@ impl Simulator {
         let gyro_z = self.body_wz_radps
             + p.gyro_bias_radps
             + p.gyro_noise_radps * self.rng.sample::<f64, _>(StandardNormal);
-        let yaw = wrap_angle(self.pose.theta + self.yaw_drift_rad);
+        let yaw = wrap_angle(self.imu_yaw_rad);
         Imu {
             utime: 0,
             gyro: [0.0, 0.0, gyro_z as f32],
@@ -290,6 +306,7 @@ impl Simulator {
         let turn_loss = (floor.turn_slip * noise(&mut self.rng)).clamp(0.0, 1.0);
         let v = (linear[0] + linear[1]) / 2.0 * (1.0 - forward_loss);
         let w = (linear[1] - linear[0]) / (2.0 * f64::from(body.base_radius_m)) * (1.0 - turn_loss);
+        let before = self.pose;
         let mid = self.pose.theta + w * dt_s / 2.0;
         let next = Pose2::new(
             self.pose.x + v * dt_s * mid.cos(),
@@ -310,8 +327,11 @@ impl Simulator {
             self.pose = next;
         }
         self.in_contact = blocked;
-        self.body_wz_radps = w;
-        self.yaw_drift_rad += self.config.imu.yaw_drift_radps * dt_s;
+        let turned = wrap_angle(self.pose.theta - before.theta);
+        self.body_wz_radps = turned / dt_s;
+        let imu = self.config.imu;
+        let noise = imu.gyro_noise_radps * self.rng.sample::<f64, _>(StandardNormal);
+        self.imu_yaw_rad += turned + (imu.yaw_bias_fraction * imu.gyro_bias_radps + noise) * dt_s;
     }
 }
 
@@ -382,7 +402,7 @@ mod tests {
     }
 
     #[test]
-    fn the_lidar_turns_at_8_hz_with_360_stamped_beams_skewed_by_motion() {
+    fn the_lidar_turns_at_8_hz_with_360_stamped_beams() {
         let mut s = sim(2);
         let scans = drive(&mut s, 0.0, 1.0, 1.0);
         assert!((7..=9).contains(&scans.len()), "{}", scans.len());
@@ -390,8 +410,63 @@ mod tests {
         assert_eq!(scan.beams.len(), 360);
         let (t0, t1) = scan.time_span_us();
         assert!((124_000..=126_000).contains(&(t1 - t0 + 347)), "{t0} {t1}");
+        assert!(scan.beams.windows(2).all(|w| w[0].time_us < w[1].time_us));
         let returns = scan.beams.iter().filter(|b| scan.is_return(b)).count();
         assert!(returns > 330, "dropouts ~2 %: {returns}");
+    }
+
+    #[test]
+    fn each_beam_is_measured_from_the_pose_at_its_own_time() {
+        let config = SimConfig {
+            lidar: Some(LidarConfig {
+                dropout: 0.0,
+                range_noise_m: 0.0,
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let w = open_box();
+        let mut s = Simulator::new(config, config.calibrated_firmware(), w.world, w.start);
+        let mut poses = vec![crate::scan::StampedPose {
+            time_us: 0,
+            pose: s.true_pose(),
+        }];
+        let mut scans = Vec::new();
+        for k in 0..440 {
+            if k % 22 == 0 {
+                let now = s.time_us();
+                s.send(&Message::Timesync { utime: now });
+                s.send(&Message::VelCmd(Twist2D {
+                    utime: now,
+                    vx: 0.0,
+                    vy: 0.0,
+                    wz: 2.0,
+                }));
+            }
+            scans.extend(s.step().scan);
+            poses.push(crate::scan::StampedPose {
+                time_us: s.time_us(),
+                pose: s.true_pose(),
+            });
+        }
+        let scan = scans.last().expect("a scan");
+        let range = |pose: Pose2, beam: &crate::scan::Beam| {
+            let a = pose.theta + f64::from(beam.angle_rad);
+            s.world()
+                .ray_distance(pose.position(), a, 12.0)
+                .unwrap_or(0.0)
+        };
+        let start_pose = crate::scan::pose_at(&poses, scan.time_us).expect("pose");
+        let (mut own, mut start) = (0.0f64, 0.0f64);
+        for b in &scan.beams {
+            let at = crate::scan::pose_at(&poses, b.time_us).expect("pose");
+            own = own.max((range(at, b) - f64::from(b.range_m)).abs());
+            start = start.max((range(start_pose, b) - f64::from(b.range_m)).abs());
+        }
+        // Turning at 2 rad/s, the head sweeps 0.25 rad more per rotation than it would standing
+        // still: measured from the scan's start pose, the far beams miss by decimetres.
+        assert!(own < 0.02, "{own}");
+        assert!(start > 0.1, "{start}");
     }
 
     #[test]
@@ -441,20 +516,26 @@ mod tests {
     #[test]
     fn the_lidar_sees_the_maze_walls_from_the_start() {
         let maze = WorldFile::parse(MAZE).expect("the maze parses");
-        let mut s = Simulator::new(
-            SimConfig::default(),
-            SimConfig::default().calibrated_firmware(),
-            maze.world,
-            maze.start,
-        );
+        let config = SimConfig {
+            lidar: Some(LidarConfig {
+                dropout: 0.0,
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let mut s = Simulator::new(config, config.calibrated_firmware(), maze.world, maze.start);
         let scans = drive(&mut s, 0.0, 0.0, 0.5);
         let scan = &scans[0];
         // Straight ahead (beam 0) the first wall is the cell boundary at x = 1.22 (0.915 m away);
         // straight back the outer wall at x = 0 (0.305 m).
         let ahead = scan.beams[0].range_m;
         let behind = scan.beams[180].range_m;
-        assert!((ahead - 0.915).abs() < 0.05 || ahead == 0.0, "{ahead}");
-        assert!((behind - 0.305).abs() < 0.05 || behind == 0.0, "{behind}");
+        assert!((ahead - 0.915).abs() < 0.05, "{ahead}");
+        assert!((behind - 0.305).abs() < 0.05, "{behind}");
+        assert!(
+            scan.beams.iter().all(|b| scan.is_return(b)),
+            "a closed maze returns every beam"
+        );
     }
 
     #[test]

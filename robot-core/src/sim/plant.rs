@@ -50,6 +50,8 @@ impl MotorParams {
             b_pos: 0.07,
             m_neg: 0.047,
             b_neg: 0.075,
+            time_constant_s: 0.09,
+            curvature: 0.02,
             ..Default::default()
         }
     }
@@ -117,8 +119,9 @@ pub struct ImuParams {
     pub gyro_bias_radps: f64,
     /// Gyro white noise per sample, rad/s.
     pub gyro_noise_radps: f64,
-    /// Drift of the fused yaw, rad/s.
-    pub yaw_drift_radps: f64,
+    /// Share of the gyro bias the IMU's own fusion leaves in its yaw (it integrates the gyro;
+    /// without a magnetometer fix the bias drifts the yaw).
+    pub yaw_bias_fraction: f64,
 }
 
 impl Default for ImuParams {
@@ -126,7 +129,7 @@ impl Default for ImuParams {
         ImuParams {
             gyro_bias_radps: 0.003,
             gyro_noise_radps: 0.01,
-            yaw_drift_radps: 0.0005,
+            yaw_bias_fraction: 0.5,
         }
     }
 }

@@ -43,6 +43,9 @@ struct Experiment {
     estimates: Vec<Estimate>,
 }
 
+/// The turn in place runs at this rate: a 180° turn in about 2 s.
+const TURN_RATE_RADPS: f64 = 1.5;
+
 const SOURCES: [(&str, HeadingSource); 3] = [
     ("odometry", HeadingSource::Wheels),
     ("gyrodometry", HeadingSource::Gyrodometry),
@@ -148,7 +151,7 @@ pub fn run(slippery: bool, seed: u64, json: bool) -> Result<bool> {
             "turn 180°",
             seed,
             floor,
-            (0.0, 1.0),
+            (0.0, TURN_RATE_RADPS),
             Pose2::new(0.0, 0.0, std::f64::consts::PI),
             |p| p.theta >= std::f64::consts::PI - 0.02 || p.theta < -0.5,
         ),
@@ -204,7 +207,7 @@ mod tests {
             "turn",
             1,
             Floor::slippery(),
-            (0.0, 1.0),
+            (0.0, TURN_RATE_RADPS),
             Pose2::new(0.0, 0.0, 0.0),
             |p| p.theta >= std::f64::consts::PI - 0.02 || p.theta < -0.5,
         );

@@ -1,4 +1,4 @@
-//! A simulated robot driven the way the Pi drives a real one: a timesync once a second and the
+//! A simulated robot driven the way the Pi drives a real one: a timesync twice a second and the
 //! current command re-sent at 20 Hz, with the latest telemetry of each topic kept.
 
 use mbot_firmware::protocol::{Encoders, Imu, Message, Pose2D, Telemetry, Twist2D};
@@ -6,7 +6,8 @@ use mbot_firmware::FirmwareConfig;
 use robot_core::geometry::Pose2;
 use robot_core::sim::{SimConfig, Simulator, StepOutput, World};
 
-const TIMESYNC_PERIOD_US: i64 = 1_000_000;
+/// Twice a second: the firmware stops after 1 s without one, so one late sync must not stop it.
+const TIMESYNC_PERIOD_US: i64 = 500_000;
 const COMMAND_PERIOD_US: i64 = 50_000;
 
 /// The latest message of each telemetry topic.

@@ -14,6 +14,8 @@ const BEFORE_S: f64 = 0.2;
 const AFTER_S: f64 = 3.0;
 /// The settling band, as a fraction of the step.
 const BAND: f64 = 0.02;
+/// A response counts as settled only if it then stays in the band at least this long, s.
+const SETTLED_FOR_S: f64 = 0.5;
 
 #[derive(Serialize)]
 struct Response {
@@ -77,10 +79,13 @@ fn metrics(mode: ControlMode, target: f64, samples: &[(f64, f64)]) -> Response {
     let outside = samples
         .iter()
         .rposition(|(_, v)| (v - target).abs() > BAND * target);
+    let end = samples.last().map_or(0.0, |(t, _)| *t);
     let settling_s = match outside {
         None => Some(0.0),
-        Some(i) if i + 1 < samples.len() => Some(samples[i + 1].0),
-        Some(_) => None,
+        Some(i) => samples
+            .get(i + 1)
+            .map(|(t, _)| *t)
+            .filter(|t| end - t >= SETTLED_FOR_S),
     };
     let tail: Vec<f64> = samples
         .iter()
