@@ -87,6 +87,17 @@ impl Pose2 {
     }
 }
 
+/// Distance from `p` to the segment `a`–`b`, metres.
+pub fn distance_to_segment(p: Point2, a: Point2, b: Point2) -> f64 {
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let length2 = dx * dx + dy * dy;
+    if length2 <= 0.0 {
+        return p.distance_to(a);
+    }
+    let t = (((p.x - a.x) * dx + (p.y - a.y) * dy) / length2).clamp(0.0, 1.0);
+    p.distance_to(Point2::new(a.x + t * dx, a.y + t * dy))
+}
+
 /// Wraps an angle into (−π, π].
 pub fn wrap_angle(angle_rad: f64) -> f64 {
     use std::f64::consts::{PI, TAU};

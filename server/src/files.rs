@@ -2,6 +2,7 @@
 
 use anyhow::{Context, Result};
 use robot_core::grid::OccupancyGrid;
+use robot_core::sim::WorldFile;
 use std::path::Path;
 
 /// Reads a text file, naming it in the error.
@@ -32,6 +33,25 @@ pub fn write_atomically(path: &Path, contents: &[u8]) -> Result<()> {
 pub fn read_map(path: &Path) -> Result<OccupancyGrid> {
     let text = read_text(path)?;
     OccupancyGrid::from_map_str(&text).with_context(|| format!("{}: invalid .map", path.display()))
+}
+
+/// The built-in worlds, by name.
+const BUILT_IN_WORLDS: [(&str, &str); 2] = [
+    ("maze", include_str!("../../static/worlds/maze.world")),
+    ("convex", include_str!("../../static/worlds/convex.world")),
+];
+
+/// A simulator world: a built-in name (`maze`, `convex`) or a `.world` file.
+pub fn read_world(spec: &str) -> Result<WorldFile> {
+    if let Some((_, text)) = BUILT_IN_WORLDS.iter().find(|(name, _)| *name == spec) {
+        return WorldFile::parse(text).with_context(|| format!("built-in world {spec}"));
+    }
+    let path = Path::new(spec);
+    if path.extension().is_none_or(|e| e != "world") {
+        anyhow::bail!("{spec}: not a built-in world (maze, convex) nor a .world file");
+    }
+    WorldFile::parse(&read_text(path)?)
+        .with_context(|| format!("{}: invalid world", path.display()))
 }
 
 #[cfg(test)]
@@ -70,5 +90,14 @@ mod tests {
         let path = temp_file("short-row.map", "0 0 2 2 0.05\n1 2 \n3 \n");
         let e = format!("{:#}", read_map(&path).expect_err("malformed"));
         assert!(e.contains("short-row.map") && e.contains("line 3"), "{e}");
+    }
+
+    #[test]
+    fn worlds_are_built_in_names_or_world_files() {
+        assert!(read_world("maze").is_ok() && read_world("convex").is_ok());
+        let err = format!("{:#}", read_world("moon").expect_err("unknown"));
+        assert!(err.contains("not a built-in world"), "{err}");
+        let err = format!("{:#}", read_world("/nonexistent/x.world").expect_err("missing"));
+        assert!(err.contains("cannot read"), "{err}");
     }
 }

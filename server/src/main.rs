@@ -1,9 +1,13 @@
 //! `botlab`: the MBot's command line: replay, benchmark and test tools for the autonomy core,
 //! and the robot tools (calibration, odometry, square, step response) on the simulated robot.
 
+mod api;
 mod cli;
+mod config;
 mod files;
 mod plot;
+mod runtime;
+mod serve;
 
 use clap::{Parser, Subcommand};
 use robot_core::control::ControllerKind;
@@ -19,12 +23,16 @@ use std::process::ExitCode;
     about = "The MBot's software: autonomy, tools and benchmarks"
 )]
 struct Args {
+    /// What to do; without one, `serve` with its defaults.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the robot: the simulated MBot (default), SLAM, navigation, the REST/WebSocket API
+    /// and the dashboard.
+    Serve(ServeCli),
     /// Run the course's A* test suite (`NAME.map` + `NAME_poses.txt` pairs in DIR).
     AstarTest {
         /// The suite directory.
@@ -172,6 +180,60 @@ enum Command {
     },
 }
 
+/// `botlab serve`'s options.
+#[derive(clap::Args)]
+struct ServeCli {
+    /// Address to listen on; port 0 picks a free one. Any address but loopback needs a token.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    bind: std::net::SocketAddr,
+    /// The token every API request must carry (generated when binding beyond loopback).
+    #[arg(long)]
+    token: Option<String>,
+    /// Run the simulated robot this many times faster than real time.
+    #[arg(long, default_value_t = 1.0)]
+    speed: f64,
+    /// The simulator's world: `maze`, `convex` or a `.world` file.
+    #[arg(long, default_value = "maze")]
+    world: String,
+    /// Seed of the simulator's noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Serve the dashboard from this directory instead of the copy inside the binary.
+    #[arg(long)]
+    web_dir: Option<PathBuf>,
+    /// The robot's configuration file (TOML); changed gains are saved back to it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+impl Default for ServeCli {
+    fn default() -> Self {
+        ServeCli {
+            bind: std::net::SocketAddr::from(([127, 0, 0, 1], 8080)),
+            token: None,
+            speed: 1.0,
+            world: "maze".into(),
+            seed: 1,
+            web_dir: None,
+            config: None,
+        }
+    }
+}
+
+impl From<ServeCli> for serve::ServeArgs {
+    fn from(c: ServeCli) -> Self {
+        serve::ServeArgs {
+            bind: c.bind,
+            token: c.token,
+            speed: c.speed,
+            world: c.world,
+            seed: c.seed,
+            web_dir: c.web_dir,
+            config: c.config,
+        }
+    }
+}
+
 /// Which robot the robot tools drive, and how they report.
 #[derive(clap::Args)]
 struct RobotArgs {
@@ -257,7 +319,8 @@ impl From<Mode> for SlamMode {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let outcome = match args.command {
+    let outcome = match args.command.unwrap_or(Command::Serve(ServeCli::default())) {
+        Command::Serve(cli) => serve::run(cli.into()),
         Command::AstarTest { dir, repeats, json } => cli::astar_test::run(&dir, repeats, json),
         Command::Movingai { map, scen, json } => cli::movingai::run(&map, &scen, json),
         Command::Slam {

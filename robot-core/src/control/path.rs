@@ -2,7 +2,7 @@
 //! sharp corners and the goal, where the robot must arrive before it may turn onto what follows.
 
 use super::PathError;
-use crate::geometry::{wrap_angle, Point2, Pose2};
+use crate::geometry::{distance_to_segment, wrap_angle, Point2, Pose2};
 
 /// Consecutive points closer than this are one point: a zero-length segment has no direction.
 const MIN_SEGMENT_M: f64 = 1e-6;
@@ -165,17 +165,6 @@ impl Track {
 /// Direction from `a` to `b`, radians.
 fn heading(a: Point2, b: Point2) -> f64 {
     (b.y - a.y).atan2(b.x - a.x)
-}
-
-/// Distance from `p` to the segment `a`–`b`, metres.
-pub(super) fn distance_to_segment(p: Point2, a: Point2, b: Point2) -> f64 {
-    let (dx, dy) = (b.x - a.x, b.y - a.y);
-    let length2 = dx * dx + dy * dy;
-    if length2 <= 0.0 {
-        return p.distance_to(a);
-    }
-    let t = (((p.x - a.x) * dx + (p.y - a.y) * dy) / length2).clamp(0.0, 1.0);
-    p.distance_to(Point2::new(a.x + t * dx, a.y + t * dy))
 }
 
 /// Ramer–Douglas–Peucker with an explicit stack: long planner paths must not overflow it.

@@ -1,11 +1,11 @@
 //! Closed-loop scenarios: each follower drives a kinematic unicycle, integrated at 50 Hz,
 //! ideal or with a first-order lag on its speeds.
 
-use super::path::distance_to_segment;
 use super::{
     ApproachConfig, BodyCommand, ControllerKind, FollowStatus, MotionController,
     MotionControllerConfig, MotionLimits, PathError,
 };
+use crate::geometry::distance_to_segment;
 use crate::geometry::{wrap_angle, Point2, Pose2};
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 

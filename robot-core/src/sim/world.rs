@@ -1,7 +1,7 @@
 //! The simulated world: wall segments or an occupancy grid, with the two queries the simulator
 //! needs — how far a lidar ray travels, and whether the robot's disc touches an obstacle.
 
-use crate::geometry::{Point2, Pose2};
+use crate::geometry::{distance_to_segment, Point2, Pose2};
 use crate::grid::{is_occupied, Cell, OccupancyGrid};
 use thiserror::Error;
 
@@ -17,14 +17,7 @@ pub struct Segment {
 impl Segment {
     /// Distance from `p` to the nearest point of the segment.
     pub fn distance_to(&self, p: Point2) -> f64 {
-        let (dx, dy) = (self.b.x - self.a.x, self.b.y - self.a.y);
-        let len2 = dx * dx + dy * dy;
-        let t = if len2 > 0.0 {
-            (((p.x - self.a.x) * dx + (p.y - self.a.y) * dy) / len2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        p.distance_to(Point2::new(self.a.x + t * dx, self.a.y + t * dy))
+        distance_to_segment(p, self.a, self.b)
     }
 
     /// Distance along the ray from `o` in unit direction `(cx, sy)` to the segment, if it hits.

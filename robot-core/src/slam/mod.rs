@@ -43,7 +43,8 @@ impl SlamMode {
         }
     }
 
-    fn updates_map(self) -> bool {
+    /// Whether this mode adds scans to the map.
+    pub fn updates_map(self) -> bool {
         self != SlamMode::LocalizationOnly
     }
 }

@@ -1,0 +1,145 @@
+//! `GET /ws`: every stream to one client. Each stream is latest-value: the client's loop sends
+//! what is newest when it gets to it, so a slow client skips frames and costs the robot nothing.
+
+use super::{codec, AppState};
+use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::extract::State;
+use axum::response::Response;
+use serde::Deserialize;
+use serde_json::json;
+use std::collections::HashSet;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::time::{interval, MissedTickBehavior};
+
+/// Streams a client can ask for; all by default.
+const STREAMS: [&str; 8] = [
+    "status",
+    "pose",
+    "map",
+    "particles",
+    "scan",
+    "path",
+    "telemetry",
+    "pid",
+];
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Subscribe {
+    subscribe: Vec<String>,
+}
+
+/// Upgrades to a WebSocket.
+pub async fn upgrade(ws: WebSocketUpgrade, State(state): State<Arc<AppState>>) -> Response {
+    ws.on_upgrade(move |socket| client(socket, state))
+}
+
+async fn send_json(socket: &mut WebSocket, value: serde_json::Value) -> bool {
+    socket
+        .send(Message::Text(Utf8Bytes::from(value.to_string())))
+        .await
+        .is_ok()
+}
+
+async fn client(mut socket: WebSocket, state: Arc<AppState>) {
+    let mut s = state.runtime.streams.clone();
+    let mut pid = state.runtime.pid.clone();
+    let mut wanted: HashSet<&'static str> = STREAMS.into_iter().collect();
+    // The client's copy of the map, to send only the tiles that changed.
+    let mut sent_map: Option<(u64, usize, usize, Vec<i8>)> = None;
+    // Slower streams go out at most this often.
+    let mut slow = interval(Duration::from_millis(100));
+    slow.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    s.status.mark_changed();
+    s.map.mark_changed();
+    s.path.mark_changed();
+    pid.mark_changed();
+    loop {
+        let ok = tokio::select! {
+            changed = s.pose.changed() => {
+                if changed.is_err() { break; }
+                let pose = *s.pose.borrow_and_update();
+                !wanted.contains("pose") || send_json(&mut socket, json!({"type": "pose", "pose": pose})).await
+            }
+            changed = s.scan.changed() => {
+                if changed.is_err() { break; }
+                let scan = s.scan.borrow_and_update().clone();
+                let p = scan.pose;
+                !wanted.contains("scan")
+                    || socket.send(Message::Binary(codec::scan([p.x as f32, p.y as f32, p.theta as f32], &scan.beams).into())).await.is_ok()
+            }
+            _ = slow.tick() => {
+                let mut ok = true;
+                if s.map.has_changed().unwrap_or(false) {
+                    let map = s.map.borrow_and_update().clone();
+                    let g = &map.grid;
+                    if wanted.contains("map") {
+                        let frame = match &sent_map {
+                            Some((epoch, w, h, cells)) if *epoch == map.epoch && *w == g.width() && *h == g.height() => {
+                                codec::map_delta(map.epoch, map.version, cells, g)
+                            }
+                            _ => Some(codec::map_keyframe(map.epoch, map.version, g)),
+                        };
+                        if let Some(frame) = frame {
+                            ok &= socket.send(Message::Binary(frame.into())).await.is_ok();
+                            sent_map = Some((map.epoch, g.width(), g.height(), g.cells().to_vec()));
+                        }
+                    }
+                }
+                if s.particles.has_changed().unwrap_or(false) {
+                    let particles = s.particles.borrow_and_update().clone();
+                    if wanted.contains("particles") {
+                        ok &= socket.send(Message::Binary(codec::particles(&particles).into())).await.is_ok();
+                    }
+                }
+                if s.status.has_changed().unwrap_or(false) {
+                    let status = s.status.borrow_and_update().clone();
+                    if wanted.contains("status") {
+                        ok &= send_json(&mut socket, json!({"type": "status", "status": status})).await;
+                    }
+                }
+                if s.path.has_changed().unwrap_or(false) {
+                    let path = s.path.borrow_and_update().clone();
+                    if wanted.contains("path") {
+                        ok &= send_json(&mut socket, json!({"type": "path", "path": *path})).await;
+                    }
+                }
+                if s.telemetry.has_changed().unwrap_or(false) {
+                    let samples = s.telemetry.borrow_and_update().clone();
+                    if wanted.contains("telemetry") && !samples.is_empty() {
+                        ok &= send_json(&mut socket, json!({"type": "telemetry", "samples": *samples})).await;
+                    }
+                }
+                if pid.has_changed().unwrap_or(false) {
+                    let settings = pid.borrow_and_update().clone();
+                    if wanted.contains("pid") {
+                        ok &= send_json(&mut socket, json!({"type": "pid", "pid": settings})).await;
+                    }
+                }
+                ok
+            }
+            incoming = socket.recv() => match incoming {
+                Some(Ok(Message::Text(text))) => {
+                    match serde_json::from_str::<Subscribe>(&text) {
+                        Ok(sub) => {
+                            wanted = STREAMS.into_iter().filter(|name| sub.subscribe.iter().any(|w| w == name)).collect();
+                            if wanted.contains("map") {
+                                // A new subscriber to the map needs a keyframe.
+                                sent_map = None;
+                                s.map.mark_changed();
+                            }
+                            true
+                        }
+                        Err(e) => send_json(&mut socket, json!({"type": "error", "error": {"code": "invalid_message", "message": e.to_string()}})).await,
+                    }
+                }
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Ok(_)) => true,
+            },
+        };
+        if !ok {
+            break;
+        }
+    }
+}

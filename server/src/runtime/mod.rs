@@ -1,0 +1,826 @@
+//! The autonomy runtime: one thread runs the robot loop (telemetry in, pose fusion, navigation,
+//! teleop and the emergency stop, commands out at the control rate), SLAM runs on its own
+//! thread, the link on its own. The API talks to it through requests and reads its streams.
+
+pub mod link;
+pub mod navigation;
+pub mod sim_link;
+pub mod slam_worker;
+pub mod state;
+
+use link::{Link, LinkEvent};
+use mbot_firmware::control::{ControllerConfig, PidGains};
+use mbot_firmware::protocol::{ControlMode, Gains, Message, MotorPwm, Twist2D};
+use navigation::{Goal, NavConfig, Navigator};
+use robot_core::control::{BodyCommand, MotionControllerConfig};
+use robot_core::geometry::{Point2, Pose2};
+use robot_core::grid::OccupancyGrid;
+use robot_core::scan::{pose_at, StampedPose};
+use robot_core::slam::{SlamConfig, SlamMode};
+use serde::{Deserialize, Serialize};
+use slam_worker::{SlamCommand, SlamJob, SlamResult, SlamWorker};
+use state::{
+    MapSnapshot, PoseDto, PoseUpdate, Publishers, ScanUpdate, SlamStatus, Status, Streams,
+    TelemetrySample,
+};
+use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tokio::sync::{oneshot, watch};
+
+/// How the runtime runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RuntimeConfig {
+    /// SLAM's mode at start.
+    pub slam_mode: SlamMode,
+    /// SLAM's parameters.
+    pub slam: SlamConfig,
+    /// Side of the square map SLAM builds, centred on the start, m.
+    pub map_size_m: f64,
+    /// Cell size of that map, m.
+    pub map_resolution_m: f64,
+    /// Navigation.
+    pub navigation: NavConfig,
+    /// The control loop's period in robot time, s.
+    pub control_period_s: f64,
+    /// Teleop stops the robot when no command came for this long (wall time), s.
+    pub teleop_timeout_s: f64,
+    /// The fastest teleop may drive, m/s.
+    pub teleop_max_speed_mps: f64,
+    /// The fastest teleop may turn, rad/s.
+    pub teleop_max_turn_radps: f64,
+}
+
+impl Default for RuntimeConfig {
+    fn default() -> Self {
+        let mut slam = SlamConfig::default();
+        // Online on two cores: enough particles for the maze, few enough for 8 Hz at 10×.
+        slam.filter.particles = 300;
+        RuntimeConfig {
+            slam_mode: SlamMode::Full,
+            slam,
+            map_size_m: 10.0,
+            map_resolution_m: 0.05,
+            navigation: NavConfig::default(),
+            control_period_s: 0.02,
+            teleop_timeout_s: 0.5,
+            teleop_max_speed_mps: 0.8,
+            teleop_max_turn_radps: 4.0,
+        }
+    }
+}
+
+/// What kind of refusal a request met, for the HTTP status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ErrorKind {
+    /// The request itself is wrong.
+    BadRequest,
+    /// The request conflicts with the robot's state.
+    Conflict,
+    /// Well-formed but impossible (an unreachable goal).
+    Unprocessable,
+    /// The runtime is gone.
+    Unavailable,
+}
+
+/// A refused request: a stable code and a message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RuntimeError {
+    /// What kind.
+    pub kind: ErrorKind,
+    /// Stable machine-readable code.
+    pub code: &'static str,
+    /// For people.
+    pub message: String,
+}
+
+impl RuntimeError {
+    fn new(kind: ErrorKind, code: &'static str, message: impl Into<String>) -> Self {
+        RuntimeError {
+            kind,
+            code,
+            message: message.into(),
+        }
+    }
+}
+
+/// The gains of the firmware's wheel speed loop and the path follower, as the API shows them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidSettings {
+    /// The firmware's loop.
+    pub firmware: FirmwareGains,
+    /// The Pi-side path follower.
+    pub motion: MotionControllerConfig,
+}
+
+/// The firmware loop's tunable part.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FirmwareGains {
+    /// `feed-forward`, `pid` or `feed-forward-pid`.
+    pub mode: ControlMode,
+    /// Angular-velocity PID.
+    pub angular: PidGains,
+    /// Wheel speed PIDs.
+    pub wheel: PidGains,
+    /// Acceleration limit speeding up, m/s².
+    pub accel_mps2: f32,
+    /// Acceleration limit slowing down, m/s².
+    pub decel_mps2: f32,
+    /// Command watchdog, ms.
+    pub cmd_timeout_ms: u32,
+}
+
+impl FirmwareGains {
+    /// The gains of a firmware configuration.
+    pub fn of(c: &ControllerConfig, cmd_timeout_ms: u32) -> Self {
+        FirmwareGains {
+            mode: c.mode,
+            angular: c.angular,
+            wheel: c.wheel,
+            accel_mps2: c.accel_mps2,
+            decel_mps2: c.decel_mps2,
+            cmd_timeout_ms,
+        }
+    }
+
+    fn to_message(self) -> Gains {
+        Gains {
+            utime: 0,
+            mode: self.mode,
+            angular: [self.angular.kp, self.angular.ki, self.angular.kd],
+            wheel: [self.wheel.kp, self.wheel.ki, self.wheel.kd],
+            accel_mps2: self.accel_mps2,
+            decel_mps2: self.decel_mps2,
+            cmd_timeout_ms: self.cmd_timeout_ms,
+        }
+    }
+
+    /// The bounds the firmware itself enforces, checked before sending.
+    pub fn validate(&self) -> Result<(), String> {
+        let c = ControllerConfig {
+            mode: self.mode,
+            angular: self.angular,
+            wheel: self.wheel,
+            accel_mps2: self.accel_mps2,
+            decel_mps2: self.decel_mps2,
+            ..ControllerConfig::default()
+        };
+        if !c.is_sane() {
+            return Err("gains must be finite, 0…10, and the acceleration limits 0…100 m/s² (exclusive of 0)".into());
+        }
+        if !(10..=10_000).contains(&self.cmd_timeout_ms) {
+            return Err("cmd_timeout_ms must be 10…10000".into());
+        }
+        Ok(())
+    }
+}
+
+/// Bounds on the follower's limits: what the MBot can do.
+pub fn validate_motion(m: &MotionControllerConfig) -> Result<(), String> {
+    for (name, limits) in [
+        ("pure_pursuit", &m.pure_pursuit.limits),
+        ("pid", &m.pid.limits),
+    ] {
+        let ok = |v: f64, hi: f64| v.is_finite() && v > 0.0 && v <= hi;
+        if !(ok(limits.max_speed_mps, 1.5)
+            && ok(limits.max_turn_rate_radps, 10.0)
+            && ok(limits.max_accel_mps2, 20.0)
+            && ok(limits.max_angular_accel_radps2, 100.0)
+            && ok(limits.stop_decel_mps2, 20.0)
+            && ok(limits.turn_decel_radps2, 100.0))
+        {
+            return Err(format!("motion.{name}.limits: every limit must be positive and finite, speed ≤ 1.5 m/s, turn rate ≤ 10 rad/s"));
+        }
+    }
+    let pp = &m.pure_pursuit;
+    if !(pp.lookahead_m.is_finite() && pp.lookahead_m > 0.0 && pp.lookahead_m <= 5.0) {
+        return Err("motion.pure_pursuit.lookahead_m must be in (0, 5] m".into());
+    }
+    Ok(())
+}
+
+type Reply<T> = oneshot::Sender<Result<T, RuntimeError>>;
+
+/// What the API asks of the runtime.
+pub enum Request {
+    /// Plan to a goal and follow it; replies with the path.
+    Goal(Goal, Reply<Vec<PoseDto>>),
+    /// Cancel the goal.
+    CancelGoal(Reply<()>),
+    /// Drive directly (vx m/s, wz rad/s), for the teleop timeout.
+    Teleop(f64, f64, Reply<()>),
+    /// Engage (true) or release the emergency stop.
+    EStop(bool, Reply<()>),
+    /// New gains.
+    SetPid(Box<PidSettings>, Reply<PidSettings>),
+    /// Switch SLAM's mode.
+    SlamMode(SlamMode, Reply<()>),
+    /// Start SLAM over with an empty map.
+    SlamReset(Reply<()>),
+    /// Replace the map (and localize on it).
+    LoadMap(Box<OccupancyGrid>, Reply<()>),
+    /// Set the pose (`Some`) or start global localization.
+    Localize(Option<Pose2>, Reply<()>),
+    /// Stop the motors and end the loop.
+    Shutdown(Reply<()>),
+}
+
+/// The API's handle on the running runtime.
+pub struct Runtime {
+    requests: Sender<Request>,
+    /// The streams.
+    pub streams: Streams,
+    /// The gains in force.
+    pub pid: watch::Receiver<PidSettings>,
+    thread: std::sync::Mutex<Option<JoinHandle<()>>>,
+}
+
+impl Runtime {
+    /// Starts the runtime on `link`.
+    pub fn start(
+        mut link: Box<dyn Link>,
+        config: RuntimeConfig,
+        firmware: &mbot_firmware::FirmwareConfig,
+    ) -> anyhow::Result<Self> {
+        let events = link
+            .events()
+            .ok_or_else(|| anyhow::anyhow!("the link's events were already taken"))?;
+        let start = link.initial_pose();
+        let half = config.map_size_m / 2.0;
+        let grid = OccupancyGrid::around(
+            [
+                Point2::new(start.x - half, start.y - half),
+                Point2::new(start.x + half, start.y + half),
+            ],
+            0.0,
+            config.map_resolution_m,
+        )?;
+        let (publishers, streams) = state::channels(MapSnapshot {
+            version: 0,
+            epoch: 0,
+            grid: grid.clone(),
+        });
+        let publishers = Arc::new(publishers);
+        let pid = PidSettings {
+            firmware: FirmwareGains::of(
+                &firmware.controller,
+                (firmware.watchdog.cmd_timeout_us / 1000) as u32,
+            ),
+            motion: config.navigation.motion.clone(),
+        };
+        let (pid_tx, pid_rx) = watch::channel(pid);
+        let (req_tx, req_rx) = channel();
+        let (slam_tx, slam_rx) = channel();
+        let slam = SlamWorker::start(
+            config.slam_mode,
+            config.slam.clone(),
+            grid,
+            start,
+            Arc::clone(&publishers),
+            slam_tx,
+        );
+        let mut robot = RobotLoop {
+            nav: Navigator::new(config.navigation.clone()),
+            config,
+            link,
+            slam,
+            slam_mode: SlamMode::Full,
+            publishers,
+            pid: pid_tx,
+            odometry: Vec::new(),
+            truth: Vec::new(),
+            pending_scans: Vec::new(),
+            anchor: None,
+            start,
+            latest_map: None,
+            slam_status: SlamStatus::default(),
+            estop: false,
+            teleop: None,
+            last_sync_us: None,
+            next_control_us: None,
+            last_control_us: None,
+            telemetry: Vec::new(),
+            control_steps: 0,
+            rate_mark: (Instant::now(), 0, 0.0),
+            last_status: Instant::now(),
+        };
+        robot.slam_mode = robot.config.slam_mode;
+        robot.slam_status.mode = robot.slam_mode.name().into();
+        let thread = std::thread::Builder::new()
+            .name("robot".into())
+            .spawn(move || robot.run(events, req_rx, slam_rx))?;
+        Ok(Runtime {
+            requests: req_tx,
+            streams,
+            pid: pid_rx,
+            thread: std::sync::Mutex::new(Some(thread)),
+        })
+    }
+
+    /// Sends a request and waits for its answer.
+    pub async fn request<T>(
+        &self,
+        make: impl FnOnce(Reply<T>) -> Request,
+    ) -> Result<T, RuntimeError> {
+        let (tx, rx) = oneshot::channel();
+        let gone = || {
+            RuntimeError::new(
+                ErrorKind::Unavailable,
+                "runtime_stopped",
+                "the robot runtime has stopped",
+            )
+        };
+        self.requests.send(make(tx)).map_err(|_| gone())?;
+        rx.await.map_err(|_| gone())?
+    }
+
+    /// Stops the motors, then the loop, SLAM and the link.
+    pub async fn shutdown(&self) {
+        let _ = self.request(Request::Shutdown).await;
+        let thread = self.thread.lock().ok().and_then(|mut t| t.take());
+        if let Some(t) = thread {
+            let _ = tokio::task::spawn_blocking(move || t.join()).await;
+        }
+    }
+}
+
+/// The robot loop's state.
+struct RobotLoop {
+    config: RuntimeConfig,
+    link: Box<dyn Link>,
+    slam: SlamWorker,
+    slam_mode: SlamMode,
+    nav: Navigator,
+    publishers: Arc<Publishers>,
+    pid: watch::Sender<PidSettings>,
+    /// Odometry poses, robot time, the last few seconds.
+    odometry: Vec<StampedPose>,
+    truth: Vec<StampedPose>,
+    /// Scans waiting for odometry to cover their last beam.
+    pending_scans: Vec<robot_core::scan::LidarScan>,
+    /// The last SLAM estimate and the odometry pose at its time.
+    anchor: Option<(Pose2, Pose2)>,
+    start: Pose2,
+    latest_map: Option<Arc<MapSnapshot>>,
+    slam_status: SlamStatus,
+    estop: bool,
+    /// The teleop command and when it came (wall time: the deadman is about the client).
+    teleop: Option<(BodyCommand, Instant)>,
+    last_sync_us: Option<i64>,
+    next_control_us: Option<i64>,
+    last_control_us: Option<i64>,
+    telemetry: Vec<TelemetrySample>,
+    control_steps: u64,
+    rate_mark: (Instant, u64, f64),
+    last_status: Instant,
+}
+
+/// Odometry and truth kept for SLAM, robot time.
+const HISTORY_US: i64 = 5_000_000;
+/// Timesync twice a second: the firmware stops after a second without one.
+const TIMESYNC_PERIOD_US: i64 = 500_000;
+
+impl RobotLoop {
+    fn run(
+        &mut self,
+        events: Receiver<LinkEvent>,
+        requests: Receiver<Request>,
+        slam_results: Receiver<SlamResult>,
+    ) {
+        loop {
+            while let Ok(request) = requests.try_recv() {
+                if self.handle(request) {
+                    return;
+                }
+            }
+            let now = self.link.now_us();
+            if self
+                .last_sync_us
+                .is_none_or(|t| now - t >= TIMESYNC_PERIOD_US || now < t)
+            {
+                self.link.send(Message::Timesync { utime: now });
+                self.last_sync_us = Some(now);
+            }
+            match events.recv_timeout(Duration::from_millis(5)) {
+                Ok(event) => {
+                    self.event(event);
+                    // Take what else is waiting, but come back for requests regularly.
+                    for _ in 0..64 {
+                        match events.try_recv() {
+                            Ok(e) => self.event(e),
+                            Err(_) => break,
+                        }
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => {
+                    self.publish_status(true);
+                    return;
+                }
+            }
+            while let Ok(result) = slam_results.try_recv() {
+                self.slam_result(result);
+            }
+            self.publish_status(false);
+        }
+    }
+
+    /// Handles one request; true when the loop must end.
+    fn handle(&mut self, request: Request) -> bool {
+        match request {
+            Request::Goal(goal, reply) => {
+                let result = if self.estop {
+                    Err(RuntimeError::new(
+                        ErrorKind::Conflict,
+                        "estop_engaged",
+                        "release the emergency stop first",
+                    ))
+                } else {
+                    let pose = self.pose();
+                    self.teleop = None;
+                    self.nav
+                        .set_goal(goal, pose)
+                        .map(|()| self.nav.path().iter().map(|p| PoseDto::from(*p)).collect())
+                        .map_err(|e| {
+                            let kind = if e.code == "no_map" {
+                                ErrorKind::Conflict
+                            } else {
+                                ErrorKind::Unprocessable
+                            };
+                            RuntimeError::new(kind, e.code, e.message)
+                        })
+                };
+                self.publish_path();
+                let _ = reply.send(result);
+            }
+            Request::CancelGoal(reply) => {
+                self.nav.cancel("user");
+                self.publish_path();
+                let _ = reply.send(Ok(()));
+            }
+            Request::Teleop(vx, wz, reply) => {
+                let c = &self.config;
+                let result = if self.estop {
+                    Err(RuntimeError::new(
+                        ErrorKind::Conflict,
+                        "estop_engaged",
+                        "release the emergency stop first",
+                    ))
+                } else if vx.abs() > c.teleop_max_speed_mps || wz.abs() > c.teleop_max_turn_radps {
+                    Err(RuntimeError::new(
+                        ErrorKind::BadRequest,
+                        "out_of_range",
+                        format!(
+                            "|vx| ≤ {} m/s and |wz| ≤ {} rad/s",
+                            c.teleop_max_speed_mps, c.teleop_max_turn_radps
+                        ),
+                    ))
+                } else {
+                    self.nav.cancel("teleop");
+                    self.publish_path();
+                    self.teleop = Some((
+                        BodyCommand {
+                            vx_mps: vx,
+                            wz_radps: wz,
+                        },
+                        Instant::now(),
+                    ));
+                    self.send_body(self.teleop.map_or(BodyCommand::ZERO, |t| t.0));
+                    Ok(())
+                };
+                let _ = reply.send(result);
+            }
+            Request::EStop(engage, reply) => {
+                if engage {
+                    self.estop = true;
+                    self.teleop = None;
+                    self.nav.cancel("estop");
+                    self.publish_path();
+                    self.stop_motors();
+                } else if self.estop {
+                    self.estop = false;
+                    // The first command after a release is a stop, through the normal loop.
+                    self.send_body(BodyCommand::ZERO);
+                }
+                self.publish_status(true);
+                let _ = reply.send(Ok(()));
+            }
+            Request::SetPid(settings, reply) => {
+                let settings = *settings;
+                let result = settings
+                    .firmware
+                    .validate()
+                    .and_then(|()| validate_motion(&settings.motion))
+                    .map_err(|m| RuntimeError::new(ErrorKind::BadRequest, "invalid_gains", m))
+                    .map(|()| {
+                        self.link
+                            .send(Message::Gains(settings.firmware.to_message()));
+                        self.nav.set_motion(settings.motion.clone(), self.pose());
+                        self.pid.send_replace(settings.clone());
+                        settings
+                    });
+                let _ = reply.send(result);
+            }
+            Request::SlamMode(mode, reply) => {
+                let has_truth = !self.truth.is_empty();
+                let result = if mode == SlamMode::MappingOnly && !has_truth {
+                    Err(RuntimeError::new(
+                        ErrorKind::Conflict,
+                        "no_ground_truth",
+                        "mapping-only needs ground-truth poses, which this link does not have",
+                    ))
+                } else {
+                    self.slam_mode = mode;
+                    self.slam_status.mode = mode.name().into();
+                    self.slam.command(SlamCommand::SetMode(mode, None));
+                    Ok(())
+                };
+                let _ = reply.send(result);
+            }
+            Request::SlamReset(reply) => {
+                self.slam.command(SlamCommand::Reset);
+                let _ = reply.send(Ok(()));
+            }
+            Request::LoadMap(grid, reply) => {
+                self.slam_mode = SlamMode::LocalizationOnly;
+                self.slam_status.mode = self.slam_mode.name().into();
+                self.slam.command(SlamCommand::SetMode(
+                    SlamMode::LocalizationOnly,
+                    Some(*grid),
+                ));
+                let _ = reply.send(Ok(()));
+            }
+            Request::Localize(pose, reply) => {
+                match pose {
+                    Some(p) => {
+                        self.anchor = self.odometry.last().map(|o| (p, o.pose));
+                        self.slam.command(SlamCommand::InitialPose(p));
+                    }
+                    None => self.slam.command(SlamCommand::Global),
+                }
+                let _ = reply.send(Ok(()));
+            }
+            Request::Shutdown(reply) => {
+                self.stop_motors();
+                let _ = reply.send(Ok(()));
+                return true;
+            }
+        }
+        false
+    }
+
+    fn stop_motors(&mut self) {
+        // Raw zero duty: immediate, not through the firmware's deceleration limit.
+        self.link.send(Message::MotorPwmCmd(MotorPwm {
+            utime: self.link.now_us(),
+            pwm: [0.0; 3],
+        }));
+    }
+
+    fn send_body(&mut self, cmd: BodyCommand) {
+        self.link.send(Message::VelCmd(Twist2D {
+            utime: self.link.now_us(),
+            vx: cmd.vx_mps as f32,
+            vy: 0.0,
+            wz: cmd.wz_radps as f32,
+        }));
+    }
+
+    fn event(&mut self, event: LinkEvent) {
+        match event {
+            LinkEvent::Telemetry(Message::Odometry(p)) => {
+                let sample = StampedPose {
+                    time_us: p.utime,
+                    pose: Pose2::new(f64::from(p.x), f64::from(p.y), f64::from(p.theta)),
+                };
+                if self
+                    .odometry
+                    .last()
+                    .is_some_and(|l| l.time_us >= sample.time_us)
+                {
+                    return;
+                }
+                self.odometry.push(sample);
+                trim(&mut self.odometry, sample.time_us);
+                self.submit_ready_scans();
+                self.maybe_control(sample.time_us);
+            }
+            LinkEvent::Telemetry(Message::Telemetry(t)) => self.telemetry.push(TelemetrySample {
+                t: t.utime as f64 * 1e-6,
+                cmd: t.cmd,
+                measured: t.measured,
+                wheel_target: t.wheel_target,
+                wheel_measured: t.wheel_measured,
+                pwm: t.pwm,
+            }),
+            LinkEvent::Telemetry(Message::Gains(g)) => {
+                // The firmware's echo: what it really applied.
+                self.pid.send_modify(|s| {
+                    s.firmware = FirmwareGains {
+                        mode: g.mode,
+                        angular: PidGains {
+                            kp: g.angular[0],
+                            ki: g.angular[1],
+                            kd: g.angular[2],
+                        },
+                        wheel: PidGains {
+                            kp: g.wheel[0],
+                            ki: g.wheel[1],
+                            kd: g.wheel[2],
+                        },
+                        accel_mps2: g.accel_mps2,
+                        decel_mps2: g.decel_mps2,
+                        cmd_timeout_ms: g.cmd_timeout_ms,
+                    }
+                });
+            }
+            LinkEvent::Telemetry(_) => {}
+            LinkEvent::Scan(scan) => {
+                let pose = self.pose();
+                self.publishers.scan.send_replace(Arc::new(ScanUpdate {
+                    pose,
+                    beams: scan
+                        .beams
+                        .iter()
+                        .map(|b| (b.angle_rad, b.range_m))
+                        .collect(),
+                }));
+                if self.pending_scans.len() >= 2 {
+                    self.pending_scans.remove(0);
+                }
+                self.pending_scans.push(scan);
+                self.submit_ready_scans();
+            }
+            LinkEvent::Truth(t) => {
+                self.truth.push(t);
+                trim(&mut self.truth, t.time_us);
+            }
+        }
+    }
+
+    fn submit_ready_scans(&mut self) {
+        let Some(latest) = self.odometry.last().map(|o| o.time_us) else {
+            return;
+        };
+        while let Some(scan) = self.pending_scans.first() {
+            let (first, last) = scan.time_span_us();
+            if last > latest {
+                return;
+            }
+            let scan = self.pending_scans.remove(0);
+            // From a little before the previous scan: SLAM interpolates the motion since then.
+            let from = first - 500_000;
+            let span = |traj: &[StampedPose]| -> Vec<StampedPose> {
+                traj.iter().filter(|p| p.time_us >= from).copied().collect()
+            };
+            let truth = if self.slam_mode == SlamMode::MappingOnly {
+                span(&self.truth)
+            } else {
+                Vec::new()
+            };
+            self.slam.submit(SlamJob {
+                odometry: span(&self.odometry),
+                truth,
+                scan,
+            });
+        }
+    }
+
+    fn slam_result(&mut self, result: SlamResult) {
+        if let Some(odom) = pose_at(&self.odometry, result.estimate.time_us) {
+            self.anchor = Some((result.estimate.pose, odom));
+        }
+        self.slam_status = SlamStatus {
+            mode: result.mode.name().into(),
+            n_eff: result.n_eff,
+            particles: result.particles,
+            scans: self.slam_status.scans + 1,
+            scans_dropped: result.dropped,
+            update_ms: if self.slam_status.scans == 0 {
+                result.update_ms
+            } else {
+                0.9 * self.slam_status.update_ms + 0.1 * result.update_ms
+            },
+            global: result.global,
+        };
+        self.latest_map = Some(result.map);
+    }
+
+    /// SLAM's estimate carried forward by odometry since.
+    fn pose(&self) -> Pose2 {
+        let Some(odom_now) = self.odometry.last() else {
+            return self.anchor.map_or(self.start, |a| a.0);
+        };
+        let (base, odom_then) = self.anchor.unwrap_or((self.start, self.odometry[0].pose));
+        base.compose(odom_then.between(odom_now.pose))
+    }
+
+    fn maybe_control(&mut self, now_us: i64) {
+        let period_us = (self.config.control_period_s * 1e6) as i64;
+        let next = *self.next_control_us.get_or_insert(now_us);
+        if now_us < next {
+            return;
+        }
+        self.next_control_us = Some(next + period_us * ((now_us - next) / period_us.max(1) + 1));
+        let dt_s = self
+            .last_control_us
+            .map_or(self.config.control_period_s, |t| (now_us - t) as f64 * 1e-6);
+        self.last_control_us = Some(now_us);
+        let pose = self.pose();
+        if let Some(map) = self.latest_map.clone() {
+            self.nav.refresh_map(&map, now_us, pose);
+        }
+        let teleop_timeout = Duration::from_secs_f64(self.config.teleop_timeout_s);
+        if self
+            .teleop
+            .is_some_and(|(_, at)| at.elapsed() > teleop_timeout)
+        {
+            // Deadman: the client went quiet.
+            self.teleop = None;
+            self.send_body(BodyCommand::ZERO);
+        }
+        if self.estop {
+            self.stop_motors();
+        } else if let Some((cmd, _)) = self.teleop {
+            self.send_body(cmd);
+        } else {
+            let was_active = self.nav.active();
+            let cmd = self.nav.step(pose, dt_s);
+            if was_active || cmd != BodyCommand::ZERO {
+                self.send_body(cmd);
+            }
+        }
+        self.publish_path();
+        self.control_steps += 1;
+        let odometry = self.odometry.last().map_or(Pose2::default(), |o| o.pose);
+        let truth = self.truth.last().map(|t| PoseDto::from(t.pose));
+        self.publishers.pose.send_replace(PoseUpdate {
+            time_us: now_us,
+            pose: pose.into(),
+            odometry: odometry.into(),
+            truth,
+            published_us: wall_us(),
+        });
+        self.publishers
+            .telemetry
+            .send_replace(Arc::new(std::mem::take(&mut self.telemetry)));
+    }
+
+    fn publish_path(&mut self) {
+        if self.nav.take_path_changed() {
+            let path = self.nav.path().iter().map(|p| PoseDto::from(*p)).collect();
+            self.publishers.path.send_replace(Arc::new(path));
+        }
+    }
+
+    fn publish_status(&mut self, now: bool) {
+        if !now && self.last_status.elapsed() < Duration::from_millis(100) {
+            return;
+        }
+        self.last_status = Instant::now();
+        let (mark_at, mark_steps, rate) = self.rate_mark;
+        let control_hz = if mark_at.elapsed() >= Duration::from_secs(1) {
+            let hz = (self.control_steps - mark_steps) as f64 / mark_at.elapsed().as_secs_f64();
+            self.rate_mark = (Instant::now(), self.control_steps, hz);
+            hz
+        } else {
+            rate
+        };
+        let status = Status {
+            time_s: self.link.now_us() as f64 * 1e-6,
+            link: self.link.health(),
+            slam: self.slam_status.clone(),
+            pose: self.pose().into(),
+            truth: self.truth.last().map(|t| t.pose.into()),
+            navigation: self.nav.status().clone(),
+            exploration: state::ExplorationStatus { available: false },
+            estop: self.estop,
+            teleop: self.teleop.is_some(),
+            control_hz,
+            contacts: self.link.contacts(),
+        };
+        self.publishers.status.send_replace(status);
+    }
+}
+
+/// Drops samples older than the history window.
+fn trim(trajectory: &mut Vec<StampedPose>, now_us: i64) {
+    let keep_from = now_us - HISTORY_US;
+    let stale = trajectory
+        .iter()
+        .take_while(|p| p.time_us < keep_from)
+        .count();
+    if stale > 256 {
+        trajectory.drain(..stale);
+    }
+}
+
+fn wall_us() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
+}

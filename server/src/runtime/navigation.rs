@@ -1,0 +1,296 @@
+//! Goal navigation: A* on the SLAM map, followed by the motion controller; re-planned when
+//! the map changes under the path; ends reached, failed, blocked or cancelled.
+
+use super::state::{MapSnapshot, NavStatus, PoseDto};
+use robot_core::control::{BodyCommand, FollowStatus, MotionController, MotionControllerConfig};
+use robot_core::geometry::{distance_to_segment, Point2, Pose2};
+use robot_core::planning::{Planner, PlannerConfig};
+use serde::{Deserialize, Serialize};
+
+/// Navigation settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NavConfig {
+    /// The planner.
+    pub planner: PlannerConfig,
+    /// The path follower.
+    pub motion: MotionControllerConfig,
+    /// The distance grid is rebuilt from the SLAM map at most this often, s.
+    pub planner_refresh_s: f64,
+}
+
+impl Default for NavConfig {
+    fn default() -> Self {
+        NavConfig {
+            planner: PlannerConfig {
+                // Straight runs between turns: the follower stops at every sharp vertex.
+                simplify_path: true,
+                ..PlannerConfig::default()
+            },
+            motion: MotionControllerConfig::default(),
+            planner_refresh_s: 0.5,
+        }
+    }
+}
+
+/// Why a goal was refused.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavError {
+    /// Stable code (the planner's, or `no_map`).
+    pub code: &'static str,
+    /// For people.
+    pub message: String,
+}
+
+/// A goal: a position, and a heading if one was asked for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Goal {
+    /// Where to go.
+    pub position: Point2,
+    /// Which way to face there.
+    pub theta: Option<f64>,
+}
+
+impl Goal {
+    fn dto(&self) -> PoseDto {
+        PoseDto {
+            x: self.position.x,
+            y: self.position.y,
+            theta: self.theta.unwrap_or(0.0),
+        }
+    }
+}
+
+/// The navigator.
+pub struct Navigator {
+    config: NavConfig,
+    planner: Option<Planner>,
+    planned_version: Option<(u64, u64)>,
+    planner_built_us: Option<i64>,
+    controller: MotionController,
+    goal: Option<Goal>,
+    path: Vec<Pose2>,
+    status: NavStatus,
+    path_changed: bool,
+}
+
+impl Navigator {
+    /// A navigator with no map and no goal.
+    pub fn new(config: NavConfig) -> Self {
+        Navigator {
+            controller: MotionController::new(&config.motion),
+            config,
+            planner: None,
+            planned_version: None,
+            planner_built_us: None,
+            goal: None,
+            path: Vec::new(),
+            status: NavStatus::Idle,
+            path_changed: false,
+        }
+    }
+
+    /// The state, for the status.
+    pub fn status(&self) -> &NavStatus {
+        &self.status
+    }
+
+    /// Whether a goal is being followed.
+    pub fn active(&self) -> bool {
+        matches!(self.status, NavStatus::Following { .. })
+    }
+
+    /// The path being followed.
+    pub fn path(&self) -> &[Pose2] {
+        &self.path
+    }
+
+    /// Whether the path changed since the last call.
+    pub fn take_path_changed(&mut self) -> bool {
+        std::mem::take(&mut self.path_changed)
+    }
+
+    /// New follower settings; a goal in progress continues on the new follower.
+    pub fn set_motion(&mut self, motion: MotionControllerConfig, pose: Pose2) {
+        self.config.motion = motion;
+        self.controller = MotionController::new(&self.config.motion);
+        if self.active() {
+            if let Some(goal) = self.goal {
+                if let Err(e) = self.plan(goal, pose) {
+                    self.fail(goal, e);
+                }
+            }
+        }
+    }
+
+    /// Rebuilds the planner from `map` when it changed and the refresh period has passed;
+    /// while following, re-plans if the new map blocks the rest of the path.
+    pub fn refresh_map(&mut self, map: &MapSnapshot, now_us: i64, pose: Pose2) {
+        let key = (map.epoch, map.version);
+        if self.planned_version == Some(key) {
+            return;
+        }
+        let due = self.planner_built_us.is_none_or(|t| {
+            (now_us - t) as f64 * 1e-6 >= self.config.planner_refresh_s
+                || self.planned_version.map(|v| v.0) != Some(map.epoch)
+        });
+        if !due {
+            return;
+        }
+        match Planner::new(&map.grid, self.config.planner.clone()) {
+            Ok(p) => self.planner = Some(p),
+            Err(_) => return,
+        }
+        self.planned_version = Some(key);
+        self.planner_built_us = Some(now_us);
+        if let (true, Some(goal)) = (self.active(), self.goal) {
+            if !self.rest_is_clear(pose) {
+                if let Err(e) = self.plan(goal, pose) {
+                    self.status = NavStatus::Blocked {
+                        goal: goal.dto(),
+                        reason: e.message,
+                    };
+                    self.stop_following();
+                }
+            }
+        }
+    }
+
+    fn rest_is_clear(&self, pose: Pose2) -> bool {
+        let Some(planner) = &self.planner else {
+            return true;
+        };
+        // From the path segment nearest the robot onwards.
+        let nearest = self
+            .path
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| {
+                (
+                    i,
+                    distance_to_segment(pose.position(), w[0].position(), w[1].position()),
+                )
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(0, |(i, _)| i);
+        self.path[nearest..]
+            .windows(2)
+            .skip(1)
+            .all(|w| planner.segment_is_clear(w[0].position(), w[1].position()))
+    }
+
+    /// Plans to `goal` from `pose` and starts following.
+    pub fn set_goal(&mut self, goal: Goal, pose: Pose2) -> Result<(), NavError> {
+        self.plan(goal, pose)?;
+        self.goal = Some(goal);
+        self.status = NavStatus::Following {
+            goal: goal.dto(),
+            remaining_m: path_length(&self.path),
+        };
+        Ok(())
+    }
+
+    fn plan(&mut self, goal: Goal, pose: Pose2) -> Result<(), NavError> {
+        let planner = self.planner.as_mut().ok_or_else(|| NavError {
+            code: "no_map",
+            message: "there is no map to plan on yet".into(),
+        })?;
+        let path = planner
+            .plan(pose.position(), goal.position)
+            .map_err(|e| NavError {
+                code: e.code(),
+                message: e.to_string(),
+            })?;
+        let mut poses: Vec<Pose2> = Vec::with_capacity(path.waypoints.len());
+        for (i, p) in path.waypoints.iter().enumerate() {
+            let heading = match (
+                path.waypoints.get(i + 1),
+                i.checked_sub(1).map(|j| path.waypoints[j]),
+            ) {
+                (Some(next), _) => (next.y - p.y).atan2(next.x - p.x),
+                (None, Some(prev)) => (p.y - prev.y).atan2(p.x - prev.x),
+                (None, None) => pose.theta,
+            };
+            poses.push(Pose2::new(p.x, p.y, heading));
+        }
+        if let (Some(last), Some(theta)) = (poses.last_mut(), goal.theta) {
+            last.theta = theta;
+        }
+        // The follower aligns to the last pose's heading; without an asked-for heading, that is
+        // the direction of arrival, so it does not turn at the goal.
+        self.controller = MotionController::new(&self.config.motion);
+        self.controller.set_path(&poses).map_err(|e| NavError {
+            code: e.code(),
+            message: e.to_string(),
+        })?;
+        self.path = poses;
+        self.path_changed = true;
+        Ok(())
+    }
+
+    fn fail(&mut self, goal: Goal, e: NavError) {
+        self.status = NavStatus::Failed {
+            goal: goal.dto(),
+            code: e.code.into(),
+            reason: e.message,
+        };
+        self.stop_following();
+    }
+
+    fn stop_following(&mut self) {
+        self.controller.clear();
+        self.path.clear();
+        self.path_changed = true;
+    }
+
+    /// Cancels a goal in progress.
+    pub fn cancel(&mut self, by: &str) {
+        if let (true, Some(goal)) = (self.active(), self.goal) {
+            self.status = NavStatus::Cancelled {
+                goal: goal.dto(),
+                by: by.into(),
+            };
+            self.stop_following();
+        }
+    }
+
+    /// One control step: the command for the robot at `pose`.
+    pub fn step(&mut self, pose: Pose2, dt_s: f64) -> BodyCommand {
+        let Some(goal) = self.goal.filter(|_| self.active()) else {
+            return BodyCommand::ZERO;
+        };
+        let (cmd, status) = self.controller.update(pose, dt_s);
+        let to_goal = pose.position().distance_to(goal.position);
+        if status == FollowStatus::Reached {
+            self.status = NavStatus::Reached {
+                goal: goal.dto(),
+                error_m: to_goal,
+            };
+            self.stop_following();
+            return BodyCommand::ZERO;
+        }
+        if let NavStatus::Following { remaining_m, .. } = &mut self.status {
+            *remaining_m = remaining_from(&self.path, pose.position());
+        }
+        cmd
+    }
+}
+
+fn path_length(path: &[Pose2]) -> f64 {
+    path.windows(2)
+        .map(|w| w[0].position().distance_to(w[1].position()))
+        .sum()
+}
+
+/// Length of the path from the point nearest `p` to the end.
+fn remaining_from(path: &[Pose2], p: Point2) -> f64 {
+    let nearest = path
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| (i, distance_to_segment(p, w[0].position(), w[1].position())))
+        .min_by(|a, b| a.1.total_cmp(&b.1));
+    match nearest {
+        Some((i, _)) => p.distance_to(path[i + 1].position()) + path_length(&path[i + 1..]),
+        None => path.last().map_or(0.0, |l| p.distance_to(l.position())),
+    }
+}

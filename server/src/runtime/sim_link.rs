@@ -1,0 +1,194 @@
+//! The simulated robot as a [`Link`]: the simulator steps on its own thread, paced to real time
+//! times a speed factor, and talks through the same messages a Pico would.
+
+use super::link::{Link, LinkEvent, LinkHealth};
+use mbot_firmware::protocol::Message;
+use mbot_firmware::FirmwareConfig;
+use robot_core::geometry::Pose2;
+use robot_core::scan::StampedPose;
+use robot_core::sim::{SimConfig, Simulator, WorldFile};
+use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
+use std::sync::mpsc::{channel, Receiver, Sender};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// Truth poses go out at this rate of robot time (the course logs' TRUE_POSE runs at 100 Hz).
+const TRUTH_EVERY_TICKS: u64 = 2;
+
+struct Shared {
+    now_us: AtomicI64,
+    ticks: AtomicU64,
+    scans: AtomicU64,
+    stop: AtomicBool,
+    contacts: AtomicU64,
+}
+
+struct RateMark {
+    at: Instant,
+    ticks: u64,
+    scans: u64,
+    telemetry_hz: f64,
+    scan_hz: f64,
+}
+
+/// The simulator behind a link.
+pub struct SimLink {
+    commands: Sender<Message>,
+    events: Option<Receiver<LinkEvent>>,
+    shared: Arc<Shared>,
+    start: Pose2,
+    thread: Option<JoinHandle<()>>,
+    /// Wall time, ticks and scans at the last rate measurement, and the rates then.
+    rate_mark: Mutex<RateMark>,
+}
+
+impl SimLink {
+    /// Starts the simulator in `world`, running `speed` times faster than real time.
+    pub fn start(
+        world: WorldFile,
+        config: SimConfig,
+        firmware: FirmwareConfig,
+        speed: f64,
+    ) -> Self {
+        let (cmd_tx, cmd_rx) = channel::<Message>();
+        let (ev_tx, ev_rx) = channel::<LinkEvent>();
+        let shared = Arc::new(Shared {
+            now_us: AtomicI64::new(0),
+            ticks: AtomicU64::new(0),
+            scans: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+            contacts: AtomicU64::new(0),
+        });
+        let start = world.start;
+        let sim = Simulator::new(config, firmware, world.world, world.start);
+        let thread_shared = Arc::clone(&shared);
+        let thread = std::thread::Builder::new()
+            .name("sim".into())
+            .spawn(move || run(sim, cmd_rx, ev_tx, &thread_shared, speed))
+            .ok();
+        SimLink {
+            commands: cmd_tx,
+            events: Some(ev_rx),
+            shared,
+            start,
+            thread,
+            rate_mark: Mutex::new(RateMark {
+                at: Instant::now(),
+                ticks: 0,
+                scans: 0,
+                telemetry_hz: 0.0,
+                scan_hz: 0.0,
+            }),
+        }
+    }
+}
+
+fn run(
+    mut sim: Simulator,
+    commands: Receiver<Message>,
+    events: Sender<LinkEvent>,
+    shared: &Shared,
+    speed: f64,
+) {
+    let period_s = 1.0 / sim.config().tick_hz / speed.max(1e-3);
+    let started = Instant::now();
+    let mut ticks: u64 = 0;
+    while !shared.stop.load(Ordering::Relaxed) {
+        while let Ok(msg) = commands.try_recv() {
+            sim.send(&msg);
+        }
+        let out = sim.step();
+        ticks += 1;
+        let sent = out
+            .telemetry
+            .iter()
+            .flatten()
+            .chain(out.echo.iter())
+            .all(|m| events.send(LinkEvent::Telemetry(*m)).is_ok());
+        if let Some(scan) = out.scan {
+            shared.scans.fetch_add(1, Ordering::Relaxed);
+            if events.send(LinkEvent::Scan(scan)).is_err() {
+                break;
+            }
+        }
+        if ticks % TRUTH_EVERY_TICKS == 0 {
+            let truth = StampedPose {
+                time_us: sim.time_us(),
+                pose: sim.true_pose(),
+            };
+            if events.send(LinkEvent::Truth(truth)).is_err() {
+                break;
+            }
+        }
+        if !sent {
+            break;
+        }
+        shared.now_us.store(sim.time_us(), Ordering::Relaxed);
+        shared.ticks.store(ticks, Ordering::Relaxed);
+        shared.contacts.store(sim.contacts(), Ordering::Relaxed);
+        // Pace to wall time; if the machine falls behind, carry on without sleeping.
+        let due = Duration::from_secs_f64(ticks as f64 * period_s);
+        if let Some(wait) = due.checked_sub(started.elapsed()) {
+            std::thread::sleep(wait);
+        }
+    }
+}
+
+impl Link for SimLink {
+    fn send(&self, msg: Message) {
+        // The simulator thread only stops when the link is dropped.
+        let _ = self.commands.send(msg);
+    }
+
+    fn now_us(&self) -> i64 {
+        self.shared.now_us.load(Ordering::Relaxed)
+    }
+
+    fn initial_pose(&self) -> Pose2 {
+        self.start
+    }
+
+    fn health(&self) -> LinkHealth {
+        let ticks = self.shared.ticks.load(Ordering::Relaxed);
+        let scans = self.shared.scans.load(Ordering::Relaxed);
+        // Rates per second of wall time: at --speed N they are N times the robot's own.
+        let (telemetry_hz, scan_hz) = match self.rate_mark.lock() {
+            Ok(mut mark) => {
+                let wall_s = mark.at.elapsed().as_secs_f64();
+                if wall_s >= 1.0 {
+                    mark.telemetry_hz = (ticks - mark.ticks) as f64 / wall_s;
+                    mark.scan_hz = (scans - mark.scans) as f64 / wall_s;
+                    (mark.at, mark.ticks, mark.scans) = (Instant::now(), ticks, scans);
+                }
+                (mark.telemetry_hz, mark.scan_hz)
+            }
+            Err(_) => (0.0, 0.0),
+        };
+        LinkHealth {
+            kind: "sim",
+            connected: ticks > 0,
+            telemetry_hz,
+            scan_hz,
+            dropped_frames: 0,
+            last_error: None,
+        }
+    }
+
+    fn contacts(&self) -> Option<u64> {
+        Some(self.shared.contacts.load(Ordering::Relaxed))
+    }
+
+    fn events(&mut self) -> Option<Receiver<LinkEvent>> {
+        self.events.take()
+    }
+}
+
+impl Drop for SimLink {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

@@ -1,0 +1,270 @@
+//! SLAM on its own thread. It always works on the newest scan: while it is busy, a newer scan
+//! replaces the waiting one (counted as dropped), so it never falls further and further behind.
+
+use super::state::{MapSnapshot, Publishers};
+use robot_core::geometry::Pose2;
+use robot_core::grid::OccupancyGrid;
+use robot_core::scan::{LidarScan, StampedPose};
+use robot_core::slam::{Slam, SlamConfig, SlamMode};
+use std::sync::mpsc::Sender;
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+/// One scan and the trajectories that cover it.
+pub struct SlamJob {
+    /// The scan.
+    pub scan: LidarScan,
+    /// Odometry covering the scan and the time since the previous one.
+    pub odometry: Vec<StampedPose>,
+    /// Ground truth over the same span (mapping-only mode), if the link has it.
+    pub truth: Vec<StampedPose>,
+}
+
+/// Changes to SLAM itself.
+pub enum SlamCommand {
+    /// Switch mode, keeping the map (or taking `map`) and the current pose.
+    SetMode(SlamMode, Option<OccupancyGrid>),
+    /// Start over with an empty map at the current pose.
+    Reset,
+    /// Re-initialise the particles around a pose.
+    InitialPose(Pose2),
+    /// Spread the particles over the map's free space.
+    Global,
+}
+
+/// What one update produced, for the runtime.
+pub struct SlamResult {
+    /// The estimate at the scan's end.
+    pub estimate: StampedPose,
+    /// The map after the update.
+    pub map: Arc<MapSnapshot>,
+    /// Status figures.
+    pub n_eff: f64,
+    /// Particles.
+    pub particles: usize,
+    /// Time the update took, ms.
+    pub update_ms: f64,
+    /// The mode in force.
+    pub mode: SlamMode,
+    /// Scans dropped so far.
+    pub dropped: u64,
+    /// Whether global localization is converging.
+    pub global: bool,
+}
+
+#[derive(Default)]
+struct Slot {
+    job: Option<SlamJob>,
+    commands: Vec<SlamCommand>,
+    dropped: u64,
+    stop: bool,
+}
+
+/// The SLAM thread.
+pub struct SlamWorker {
+    slot: Arc<(Mutex<Slot>, Condvar)>,
+    thread: Option<JoinHandle<()>>,
+}
+
+/// SLAM state the thread owns.
+struct Engine {
+    slam: Slam,
+    config: SlamConfig,
+    mode: SlamMode,
+    blank: OccupancyGrid,
+    pose: Pose2,
+    version: u64,
+    epoch: u64,
+    global: bool,
+}
+
+impl Engine {
+    fn apply(&mut self, command: SlamCommand) {
+        match command {
+            SlamCommand::SetMode(mode, map) => {
+                let map = map.unwrap_or_else(|| self.slam.map().clone());
+                self.epoch += 1;
+                self.mode = mode;
+                self.slam = Slam::new(mode, self.config.clone(), map, self.pose);
+                self.global = false;
+            }
+            SlamCommand::Reset => {
+                self.epoch += 1;
+                self.slam = Slam::new(
+                    self.mode,
+                    self.config.clone(),
+                    self.blank.clone(),
+                    self.pose,
+                );
+                self.global = false;
+            }
+            SlamCommand::InitialPose(pose) => {
+                self.pose = pose;
+                self.slam = Slam::new(
+                    self.mode,
+                    self.config.clone(),
+                    self.slam.map().clone(),
+                    pose,
+                );
+                self.global = false;
+            }
+            SlamCommand::Global => {
+                self.slam.localize_globally();
+                self.global = true;
+            }
+        }
+        self.version += 1;
+    }
+}
+
+impl SlamWorker {
+    /// Starts SLAM in `mode` on `map` at `pose`; results go to `results`, the map and the
+    /// particles straight to their streams.
+    pub fn start(
+        mode: SlamMode,
+        config: SlamConfig,
+        map: OccupancyGrid,
+        pose: Pose2,
+        publishers: Arc<Publishers>,
+        results: Sender<SlamResult>,
+    ) -> Self {
+        let slot = Arc::new((Mutex::new(Slot::default()), Condvar::new()));
+        let engine = Engine {
+            slam: Slam::new(mode, config.clone(), map.clone(), pose),
+            config,
+            mode,
+            blank: OccupancyGrid::new(map.width(), map.height(), map.resolution_m(), map.origin())
+                .unwrap_or_else(|_| map.clone()),
+            pose,
+            version: 0,
+            epoch: 0,
+            global: false,
+        };
+        let thread_slot = Arc::clone(&slot);
+        let thread = std::thread::Builder::new()
+            .name("slam".into())
+            .spawn(move || run(engine, &thread_slot, &publishers, &results))
+            .ok();
+        SlamWorker { slot, thread }
+    }
+
+    /// Hands SLAM the newest scan; a scan still waiting is dropped.
+    pub fn submit(&self, job: SlamJob) {
+        if let Ok(mut slot) = self.slot.0.lock() {
+            if slot.job.replace(job).is_some() {
+                slot.dropped += 1;
+            }
+            self.slot.1.notify_one();
+        }
+    }
+
+    /// Queues a change to SLAM, applied before the next scan.
+    pub fn command(&self, command: SlamCommand) {
+        if let Ok(mut slot) = self.slot.0.lock() {
+            slot.commands.push(command);
+            self.slot.1.notify_one();
+        }
+    }
+}
+
+fn run(
+    mut engine: Engine,
+    slot: &(Mutex<Slot>, Condvar),
+    publishers: &Publishers,
+    results: &Sender<SlamResult>,
+) {
+    let publish_map = |engine: &Engine| {
+        let snapshot = Arc::new(MapSnapshot {
+            version: engine.version,
+            epoch: engine.epoch,
+            grid: engine.slam.map().clone(),
+        });
+        publishers.map.send_replace(Arc::clone(&snapshot));
+        snapshot
+    };
+    loop {
+        let (job, commands, dropped) = {
+            let Ok(mut guard) = slot.0.lock() else { return };
+            while guard.job.is_none() && guard.commands.is_empty() && !guard.stop {
+                guard = match slot.1.wait(guard) {
+                    Ok(g) => g,
+                    Err(_) => return,
+                };
+            }
+            if guard.stop {
+                return;
+            }
+            (
+                guard.job.take(),
+                std::mem::take(&mut guard.commands),
+                guard.dropped,
+            )
+        };
+        let had_commands = !commands.is_empty();
+        for c in commands {
+            engine.apply(c);
+        }
+        if had_commands {
+            publish_map(&engine);
+        }
+        let Some(job) = job else { continue };
+        let started = Instant::now();
+        let truth = (!job.truth.is_empty()).then_some(job.truth.as_slice());
+        let Ok(estimate) = engine.slam.process(&job.scan, &job.odometry, truth) else {
+            // A scan SLAM cannot use (no truth in mapping-only mode, a gap in odometry) is skipped.
+            continue;
+        };
+        let update_ms = started.elapsed().as_secs_f64() * 1e3;
+        engine.pose = estimate.pose;
+        if engine.global && engine.slam.n_eff() > 0.5 * engine.slam.particles().len() as f64 {
+            engine.global = false;
+        }
+        let map = if engine.mode.updates_map() {
+            engine.version += 1;
+            publish_map(&engine)
+        } else {
+            publishers.map.borrow().clone()
+        };
+        let particles: Vec<[f32; 4]> = engine
+            .slam
+            .particles()
+            .iter()
+            .map(|p| {
+                [
+                    p.pose.x as f32,
+                    p.pose.y as f32,
+                    p.pose.theta as f32,
+                    p.log_weight.exp() as f32,
+                ]
+            })
+            .collect();
+        let count = particles.len();
+        publishers.particles.send_replace(Arc::new(particles));
+        let result = SlamResult {
+            estimate,
+            map,
+            n_eff: engine.slam.n_eff(),
+            particles: count,
+            update_ms,
+            mode: engine.mode,
+            dropped,
+            global: engine.global,
+        };
+        if results.send(result).is_err() {
+            return;
+        }
+    }
+}
+
+impl Drop for SlamWorker {
+    fn drop(&mut self) {
+        if let Ok(mut slot) = self.slot.0.lock() {
+            slot.stop = true;
+            self.slot.1.notify_one();
+        }
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

@@ -1,0 +1,236 @@
+//! What the runtime publishes: latest-value snapshots that the API reads and streams. Each is
+//! behind a `tokio::sync::watch` channel, so a slow reader skips values and never holds up the
+//! robot.
+
+use super::link::LinkHealth;
+use robot_core::geometry::Pose2;
+use robot_core::grid::OccupancyGrid;
+use serde::Serialize;
+use std::sync::Arc;
+use tokio::sync::watch;
+
+/// A pose as the API shows it: metres and radians.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
+pub struct PoseDto {
+    /// m.
+    pub x: f64,
+    /// m.
+    pub y: f64,
+    /// rad.
+    pub theta: f64,
+}
+
+impl From<Pose2> for PoseDto {
+    fn from(p: Pose2) -> Self {
+        PoseDto {
+            x: p.x,
+            y: p.y,
+            theta: p.theta,
+        }
+    }
+}
+
+/// The robot's pose, at the control rate.
+#[derive(Debug, Clone, Copy, Serialize, Default, PartialEq)]
+pub struct PoseUpdate {
+    /// Robot time, µs.
+    pub time_us: i64,
+    /// SLAM's estimate carried forward by odometry.
+    pub pose: PoseDto,
+    /// The firmware's dead reckoning.
+    pub odometry: PoseDto,
+    /// The simulator's truth, when there is one.
+    pub truth: Option<PoseDto>,
+    /// Wall clock when published, µs since the Unix epoch (for latency measurements).
+    pub published_us: u64,
+}
+
+/// The SLAM map with a version that changes with every update.
+#[derive(Debug, Clone)]
+pub struct MapSnapshot {
+    /// Increases with every change.
+    pub version: u64,
+    /// Increases when the grid is replaced (reset, load): clients need a new keyframe.
+    pub epoch: u64,
+    /// The grid.
+    pub grid: OccupancyGrid,
+}
+
+/// One lidar scan in the robot frame, with the pose it was taken from.
+#[derive(Debug, Clone, Default)]
+pub struct ScanUpdate {
+    /// The estimated pose at the scan's end.
+    pub pose: Pose2,
+    /// (angle rad, range m) per beam; range 0 for no return.
+    pub beams: Vec<(f32, f32)>,
+}
+
+/// One sample of the wheel speed loop, for live plots.
+#[derive(Debug, Clone, Copy, Serialize, Default, PartialEq)]
+pub struct TelemetrySample {
+    /// Robot time, s.
+    pub t: f64,
+    /// Commanded body velocity: vx m/s, wz rad/s.
+    pub cmd: [f32; 2],
+    /// Measured body velocity.
+    pub measured: [f32; 2],
+    /// Wheel speed setpoints, rad/s.
+    pub wheel_target: [f32; 2],
+    /// Measured wheel speeds, rad/s.
+    pub wheel_measured: [f32; 2],
+    /// Duty.
+    pub pwm: [f32; 2],
+}
+
+/// Navigation's state.
+#[derive(Debug, Clone, Serialize, PartialEq, Default)]
+#[serde(rename_all = "snake_case", tag = "state")]
+pub enum NavStatus {
+    /// No goal.
+    #[default]
+    Idle,
+    /// Driving to the goal.
+    Following {
+        /// The goal.
+        goal: PoseDto,
+        /// Distance left along the path, m.
+        remaining_m: f64,
+    },
+    /// Arrived.
+    Reached {
+        /// The goal.
+        goal: PoseDto,
+        /// Distance from the goal at arrival, m.
+        error_m: f64,
+    },
+    /// The planner found no path (from the start or after a re-plan).
+    Failed {
+        /// The goal.
+        goal: PoseDto,
+        /// The planner's code.
+        code: String,
+        /// Its message.
+        reason: String,
+    },
+    /// The path was blocked and no new one was found.
+    Blocked {
+        /// The goal.
+        goal: PoseDto,
+        /// Why re-planning failed.
+        reason: String,
+    },
+    /// Cancelled by the user, teleop or the emergency stop.
+    Cancelled {
+        /// The goal.
+        goal: PoseDto,
+        /// What cancelled it.
+        by: String,
+    },
+}
+
+/// SLAM's part of the status.
+#[derive(Debug, Clone, Serialize, PartialEq, Default)]
+pub struct SlamStatus {
+    /// `full`, `mapping-only`, `localization-only` or `action-only`.
+    pub mode: String,
+    /// Effective sample size of the particles.
+    pub n_eff: f64,
+    /// Particles.
+    pub particles: usize,
+    /// Scans processed.
+    pub scans: u64,
+    /// Scans dropped because SLAM was still busy with an earlier one.
+    pub scans_dropped: u64,
+    /// Mean time per SLAM update, ms.
+    pub update_ms: f64,
+    /// Whether global localization is still converging.
+    pub global: bool,
+}
+
+/// Everything `GET /api/status` returns.
+#[derive(Debug, Clone, Serialize, PartialEq, Default)]
+pub struct Status {
+    /// Robot time, s.
+    pub time_s: f64,
+    /// The link.
+    pub link: LinkHealth,
+    /// SLAM.
+    pub slam: SlamStatus,
+    /// The current pose estimate.
+    pub pose: PoseDto,
+    /// Where the robot really is, when the link knows (the simulator).
+    pub truth: Option<PoseDto>,
+    /// Navigation.
+    pub navigation: NavStatus,
+    /// Exploration (not available until the exploration state machine lands).
+    pub exploration: ExplorationStatus,
+    /// Emergency stop engaged.
+    pub estop: bool,
+    /// Teleop in control.
+    pub teleop: bool,
+    /// Control steps per second of wall time.
+    pub control_hz: f64,
+    /// Contacts the simulated robot made with walls.
+    pub contacts: Option<u64>,
+}
+
+/// Exploration's part of the status.
+#[derive(Debug, Clone, Serialize, PartialEq, Default)]
+pub struct ExplorationStatus {
+    /// Whether exploration can be started.
+    pub available: bool,
+}
+
+/// The senders of every stream (the runtime's side).
+pub struct Publishers {
+    pub status: watch::Sender<Status>,
+    pub pose: watch::Sender<PoseUpdate>,
+    pub map: watch::Sender<Arc<MapSnapshot>>,
+    pub particles: watch::Sender<Arc<Vec<[f32; 4]>>>,
+    pub scan: watch::Sender<Arc<ScanUpdate>>,
+    pub path: watch::Sender<Arc<Vec<PoseDto>>>,
+    pub telemetry: watch::Sender<Arc<Vec<TelemetrySample>>>,
+}
+
+/// The receivers (the API's side); cheap to clone.
+#[derive(Clone)]
+pub struct Streams {
+    pub status: watch::Receiver<Status>,
+    pub pose: watch::Receiver<PoseUpdate>,
+    pub map: watch::Receiver<Arc<MapSnapshot>>,
+    pub particles: watch::Receiver<Arc<Vec<[f32; 4]>>>,
+    pub scan: watch::Receiver<Arc<ScanUpdate>>,
+    pub path: watch::Receiver<Arc<Vec<PoseDto>>>,
+    pub telemetry: watch::Receiver<Arc<Vec<TelemetrySample>>>,
+}
+
+/// A connected pair of publishers and streams, starting from `map`.
+pub fn channels(map: MapSnapshot) -> (Publishers, Streams) {
+    let (status, status_rx) = watch::channel(Status::default());
+    let (pose, pose_rx) = watch::channel(PoseUpdate::default());
+    let (map, map_rx) = watch::channel(Arc::new(map));
+    let (particles, particles_rx) = watch::channel(Arc::new(Vec::new()));
+    let (scan, scan_rx) = watch::channel(Arc::new(ScanUpdate::default()));
+    let (path, path_rx) = watch::channel(Arc::new(Vec::new()));
+    let (telemetry, telemetry_rx) = watch::channel(Arc::new(Vec::new()));
+    (
+        Publishers {
+            status,
+            pose,
+            map,
+            particles,
+            scan,
+            path,
+            telemetry,
+        },
+        Streams {
+            status: status_rx,
+            pose: pose_rx,
+            map: map_rx,
+            particles: particles_rx,
+            scan: scan_rx,
+            path: path_rx,
+            telemetry: telemetry_rx,
+        },
+    )
+}

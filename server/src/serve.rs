@@ -1,0 +1,118 @@
+//! `botlab serve`: the whole robot — link, runtime, API and dashboard — until SIGINT/SIGTERM,
+//! which stops the motors before anything else.
+
+use crate::api::{self, AppState};
+use crate::config::RobotConfig;
+use crate::files::read_world;
+use crate::runtime::sim_link::SimLink;
+use crate::runtime::Runtime;
+use anyhow::{ensure, Context, Result};
+use std::io::Write;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+/// What `serve` was asked for.
+pub struct ServeArgs {
+    pub bind: SocketAddr,
+    pub token: Option<String>,
+    pub speed: f64,
+    pub world: String,
+    pub seed: u64,
+    pub web_dir: Option<PathBuf>,
+    pub config: Option<PathBuf>,
+}
+
+/// Runs the server; returns when it was told to stop.
+pub fn run(args: ServeArgs) -> Result<bool> {
+    ensure!(
+        args.speed.is_finite() && (0.1..=100.0).contains(&args.speed),
+        "--speed must be between 0.1 and 100"
+    );
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    runtime.block_on(serve(args))
+}
+
+fn random_token() -> String {
+    use rand::Rng;
+    let mut rng = rand::rng();
+    (0..24)
+        .map(|_| char::from(b"abcdefghijkmnpqrstuvwxyz23456789"[rng.random_range(0..32)]))
+        .collect()
+}
+
+async fn serve(args: ServeArgs) -> Result<bool> {
+    let mut config = match &args.config {
+        Some(path) => RobotConfig::load(path)?,
+        None => RobotConfig::default(),
+    };
+    config.sim.seed = args.seed;
+    if config.firmware.calibration == RobotConfig::default().firmware.calibration {
+        // An uncalibrated simulated robot: give it the calibration its motors would have.
+        config.firmware.calibration = config.sim.calibrated_firmware().calibration;
+    }
+    let world = read_world(&args.world)?;
+    let token = match (&args.token, args.bind.ip().is_loopback()) {
+        (Some(t), _) => Some(t.clone()),
+        (None, true) => None,
+        (None, false) => Some(random_token()),
+    };
+    let listener = tokio::net::TcpListener::bind(args.bind)
+        .await
+        .with_context(|| format!("cannot listen on {}", args.bind))?;
+    let addr = listener.local_addr()?;
+    let link = SimLink::start(world, config.sim, config.firmware, args.speed);
+    let runtime = Runtime::start(Box::new(link), config.runtime.clone(), &config.firmware)?;
+    let state = Arc::new(AppState {
+        runtime,
+        token: token.clone(),
+        web_dir: args.web_dir,
+        config: Mutex::new(config),
+        config_path: args.config,
+    });
+    {
+        let mut out = std::io::stdout().lock();
+        writeln!(out, "listening on http://{addr}")?;
+        if let Some(t) = &token {
+            writeln!(out, "token: {t} (open http://{addr}/?token={t})")?;
+        }
+        out.flush()?;
+    }
+    let shutdown_state = Arc::clone(&state);
+    axum::serve(listener, api::router(Arc::clone(&state)))
+        .with_graceful_shutdown(async move {
+            stop_signal().await;
+            // Motors first, then the connections.
+            shutdown_state.runtime.shutdown().await;
+        })
+        .await
+        .context("the server failed")?;
+    state.runtime.shutdown().await;
+    Ok(true)
+}
+
+async fn stop_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
