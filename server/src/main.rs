@@ -139,6 +139,19 @@ enum Command {
         #[arg(long, default_value_t = 0.5)]
         speed: f64,
     },
+    /// Many WebSocket clients on a `botlab serve` child: its CPU and memory, pose latency,
+    /// map stream bytes against the course's bridge.
+    WsBench {
+        /// Number of clients.
+        #[arg(long, default_value_t = 50)]
+        clients: usize,
+        /// How long to measure, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Time particle filter updates on a real scan and map.
     PfBench {
         /// Particle counts, comma-separated.
@@ -321,6 +334,11 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let outcome = match args.command.unwrap_or(Command::Serve(ServeCli::default())) {
         Command::Serve(cli) => serve::run(cli.into()),
+        Command::WsBench {
+            clients,
+            seconds,
+            json,
+        } => cli::ws_bench::run(clients, seconds, json),
         Command::AstarTest { dir, repeats, json } => cli::astar_test::run(&dir, repeats, json),
         Command::Movingai { map, scen, json } => cli::movingai::run(&map, &scen, json),
         Command::Slam {

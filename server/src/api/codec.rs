@@ -13,7 +13,7 @@ pub const PARTICLES: u8 = 3;
 pub const SCAN: u8 = 4;
 
 /// Side of the square tiles map deltas are cut into, cells.
-pub const TILE: usize = 32;
+pub const TILE: usize = 16;
 
 fn header(kind: u8, capacity: usize) -> Vec<u8> {
     let mut out = Vec::with_capacity(capacity + 4);
@@ -141,8 +141,8 @@ mod tests {
         grid.set(Cell::new(3, 3), 100);
         grid.set(Cell::new(99, 69), -50);
         let delta = map_delta(1, 8, &client, &grid).expect("changes");
-        // Two tiles: a full 32×32 one and the 4×6 corner tile.
-        assert_eq!(delta.len(), 16 + 8 + 1024 + 8 + 4 * 6);
+        // Two tiles: a full 16×16 one and the 4×6 corner tile.
+        assert_eq!(delta.len(), 16 + 8 + 256 + 8 + 4 * 6);
         apply_delta(&mut client, 100, &delta);
         assert_eq!(client, grid.cells());
     }

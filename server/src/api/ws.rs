@@ -12,6 +12,10 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::time::{interval, MissedTickBehavior};
 
+/// The map goes out at most this often: SLAM changes some cells with every scan (8 Hz), and the
+/// course's bridge polls at 4 Hz too.
+const MAP_PERIOD: Duration = Duration::from_millis(250);
+
 /// Streams a client can ask for; all by default.
 const STREAMS: [&str; 8] = [
     "status",
@@ -48,8 +52,9 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
     let mut wanted: HashSet<&'static str> = STREAMS.into_iter().collect();
     // The client's copy of the map, to send only the tiles that changed.
     let mut sent_map: Option<(u64, usize, usize, Vec<i8>)> = None;
-    // Slower streams go out at most this often.
+    // Slower streams go out at most this often; the map at most every MAP_PERIOD.
     let mut slow = interval(Duration::from_millis(100));
+    let mut map_sent_at = tokio::time::Instant::now() - MAP_PERIOD;
     slow.set_missed_tick_behavior(MissedTickBehavior::Skip);
     s.status.mark_changed();
     s.map.mark_changed();
@@ -71,7 +76,8 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
             }
             _ = slow.tick() => {
                 let mut ok = true;
-                if s.map.has_changed().unwrap_or(false) {
+                if s.map.has_changed().unwrap_or(false) && map_sent_at.elapsed() >= MAP_PERIOD {
+                    map_sent_at = tokio::time::Instant::now();
                     let map = s.map.borrow_and_update().clone();
                     let g = &map.grid;
                     if wanted.contains("map") {

@@ -10,3 +10,4 @@ mod sim_robot;
 pub mod slam;
 pub mod square;
 pub mod step_response;
+pub mod ws_bench;
