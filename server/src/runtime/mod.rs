@@ -58,6 +58,10 @@ impl Default for RuntimeConfig {
         let mut slam = SlamConfig::default();
         // Online on two cores: enough particles for the maze, few enough for 8 Hz at 10×.
         slam.filter.particles = 300;
+        // An RPLidar's 0 is an invalid reading, not "nothing out to 12 m": clearing along it
+        // would erase walls.
+        slam.mapper.clear_no_return = false;
+        slam.mapper.max_range_m = 12.0;
         RuntimeConfig {
             slam_mode: SlamMode::Full,
             slam,
