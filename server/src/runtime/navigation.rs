@@ -179,9 +179,17 @@ impl Navigator {
             .all(|w| planner.segment_is_clear(w[0].position(), w[1].position()))
     }
 
-    /// Plans to `goal` from `pose` and starts following.
+    /// Plans to `goal` from `pose` and starts following. A goal that is valid but has no path
+    /// replaces the current one and ends failed; an invalid one (outside the map, in an
+    /// obstacle) changes nothing.
     pub fn set_goal(&mut self, goal: Goal, pose: Pose2) -> Result<(), NavError> {
-        self.plan(goal, pose)?;
+        if let Err(e) = self.plan(goal, pose) {
+            if matches!(e.code, "unreachable" | "budget_exhausted") {
+                self.goal = Some(goal);
+                self.fail(goal, e.clone());
+            }
+            return Err(e);
+        }
         self.goal = Some(goal);
         self.status = NavStatus::Following {
             goal: goal.dto(),
