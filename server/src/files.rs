@@ -97,7 +97,10 @@ mod tests {
         assert!(read_world("maze").is_ok() && read_world("convex").is_ok());
         let err = format!("{:#}", read_world("moon").expect_err("unknown"));
         assert!(err.contains("not a built-in world"), "{err}");
-        let err = format!("{:#}", read_world("/nonexistent/x.world").expect_err("missing"));
+        let err = format!(
+            "{:#}",
+            read_world("/nonexistent/x.world").expect_err("missing")
+        );
         assert!(err.contains("cannot read"), "{err}");
     }
 }

@@ -46,10 +46,12 @@ fn random_token() -> String {
 }
 
 async fn serve(args: ServeArgs) -> Result<bool> {
-    let mut config = match &args.config {
+    let file_config = match &args.config {
         Some(path) => RobotConfig::load(path)?,
         None => RobotConfig::default(),
     };
+    // What runs: the file's settings with this run's seed; only gains changes are saved back.
+    let mut config = file_config.clone();
     config.sim.seed = args.seed;
     if config.firmware.calibration == RobotConfig::default().firmware.calibration {
         // An uncalibrated simulated robot: give it the calibration its motors would have.
@@ -71,7 +73,7 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         runtime,
         token: token.clone(),
         web_dir: args.web_dir,
-        config: Mutex::new(config),
+        config: Mutex::new(file_config),
         config_path: args.config,
     });
     {

@@ -44,6 +44,10 @@ pub async fn serve(State(state): State<Arc<AppState>>, uri: Uri) -> Response {
         Web::get(path).map(|f| f.data.into_owned())
     };
     match bytes {
+        None if path.starts_with("api/") || path == "api" => {
+            super::ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such endpoint")
+                .into_response()
+        }
         Some(b) => (
             [
                 (header::CONTENT_TYPE, content_type(path)),

@@ -97,6 +97,18 @@ impl IntoResponse for ApiError {
     }
 }
 
+impl From<axum::extract::rejection::StringRejection> for ApiError {
+    fn from(r: axum::extract::rejection::StringRejection) -> Self {
+        let (status, code) = match &r {
+            axum::extract::rejection::StringRejection::InvalidUtf8(_) => {
+                (StatusCode::BAD_REQUEST, "invalid_body")
+            }
+            _ => (StatusCode::PAYLOAD_TOO_LARGE, "body_too_large"),
+        };
+        ApiError::new(status, code, r.body_text())
+    }
+}
+
 /// A JSON body whose rejections come out as [`ApiError`]s.
 pub struct ApiJson<T>(pub T);
 
@@ -138,6 +150,14 @@ async fn require_token(State(state): State<Arc<AppState>>, req: Request, next: N
     }
 }
 
+async fn method_not_allowed() -> ApiError {
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method_not_allowed",
+        "this endpoint does not take that method",
+    )
+}
+
 async fn not_found() -> ApiError {
     ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such endpoint")
 }
@@ -164,13 +184,23 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/slam/mode", put(rest::slam_mode))
         .route("/slam/reset", post(rest::slam_reset))
         .fallback(not_found)
-        .layer(DefaultBodyLimit::max(JSON_LIMIT));
-    let guarded = Router::new()
-        .nest("/api", api)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(DefaultBodyLimit::max(JSON_LIMIT))
+        // A layer, not a route layer: unknown /api paths need the token too.
+        .layer(middleware::from_fn_with_state(
+            Arc::clone(&state),
+            require_token,
+        ));
+    let ws = Router::new()
         .route("/ws", get(ws::upgrade))
+        .method_not_allowed_fallback(method_not_allowed)
         .route_layer(middleware::from_fn_with_state(
             Arc::clone(&state),
             require_token,
         ));
-    guarded.fallback(files::serve).with_state(state)
+    Router::new()
+        .nest("/api", api)
+        .merge(ws)
+        .fallback(files::serve)
+        .with_state(state)
 }

@@ -115,7 +115,10 @@ pub async fn put_pid(
     State(s): Shared,
     ApiJson(b): ApiJson<PidSettings>,
 ) -> Result<Json<PidSettings>, ApiError> {
-    let applied = s.runtime.request(|r| Request::SetPid(Box::new(b), r)).await?;
+    let applied = s
+        .runtime
+        .request(|r| Request::SetPid(Box::new(b), r))
+        .await?;
     let saved = {
         let mut config = s.config.lock().map_err(|_| {
             ApiError::new(
@@ -231,7 +234,11 @@ pub async fn map_yaml(State(s): Shared) -> Response {
 }
 
 /// `PUT /api/map`: a `.map` file as the body; SLAM switches to localization on it.
-pub async fn put_map(State(s): Shared, body: String) -> Result<Json<Value>, ApiError> {
+pub async fn put_map(
+    State(s): Shared,
+    body: Result<String, axum::extract::rejection::StringRejection>,
+) -> Result<Json<Value>, ApiError> {
+    let body = body?;
     let grid = OccupancyGrid::from_map_str(&body)
         .map_err(|e| ApiError::bad_request("invalid_map", e.to_string()))?;
     let (w, h) = (grid.width(), grid.height());

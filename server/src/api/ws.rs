@@ -1,10 +1,11 @@
 //! `GET /ws`: every stream to one client. Each stream is latest-value: the client's loop sends
 //! what is newest when it gets to it, so a slow client skips frames and costs the robot nothing.
 
-use super::{codec, AppState};
+use super::{codec, ApiError, AppState};
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
-use axum::response::Response;
+use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::json;
 use std::collections::HashSet;
@@ -35,8 +36,14 @@ struct Subscribe {
 }
 
 /// Upgrades to a WebSocket.
-pub async fn upgrade(ws: WebSocketUpgrade, State(state): State<Arc<AppState>>) -> Response {
-    ws.on_upgrade(move |socket| client(socket, state))
+pub async fn upgrade(
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+    State(state): State<Arc<AppState>>,
+) -> Response {
+    match ws {
+        Ok(ws) => ws.on_upgrade(move |socket| client(socket, state)),
+        Err(r) => ApiError::new(r.status(), "websocket_expected", r.body_text()).into_response(),
+    }
 }
 
 async fn send_json(socket: &mut WebSocket, value: serde_json::Value) -> bool {
@@ -52,10 +59,13 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
     let mut wanted: HashSet<&'static str> = STREAMS.into_iter().collect();
     // The client's copy of the map, to send only the tiles that changed.
     let mut sent_map: Option<(u64, usize, usize, Vec<i8>)> = None;
-    // Slower streams go out at most this often; the map at most every MAP_PERIOD.
+    // Slower streams go out at most this often, the map on its own clock.
     let mut slow = interval(Duration::from_millis(100));
-    let mut map_sent_at = tokio::time::Instant::now() - MAP_PERIOD;
     slow.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    let mut map_tick = interval(MAP_PERIOD);
+    map_tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    // The newest telemetry sample sent.
+    let mut telemetry_seq = 0u64;
     s.status.mark_changed();
     s.map.mark_changed();
     s.path.mark_changed();
@@ -74,10 +84,9 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
                 !wanted.contains("scan")
                     || socket.send(Message::Binary(codec::scan([p.x as f32, p.y as f32, p.theta as f32], &scan.beams).into())).await.is_ok()
             }
-            _ = slow.tick() => {
+            _ = map_tick.tick() => {
                 let mut ok = true;
-                if s.map.has_changed().unwrap_or(false) && map_sent_at.elapsed() >= MAP_PERIOD {
-                    map_sent_at = tokio::time::Instant::now();
+                if s.map.has_changed().unwrap_or(false) {
                     let map = s.map.borrow_and_update().clone();
                     let g = &map.grid;
                     if wanted.contains("map") {
@@ -88,11 +97,15 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
                             _ => Some(codec::map_keyframe(map.epoch, map.version, g)),
                         };
                         if let Some(frame) = frame {
-                            ok &= socket.send(Message::Binary(frame.into())).await.is_ok();
+                            ok = socket.send(Message::Binary(frame.into())).await.is_ok();
                             sent_map = Some((map.epoch, g.width(), g.height(), g.cells().to_vec()));
                         }
                     }
                 }
+                ok
+            }
+            _ = slow.tick() => {
+                let mut ok = true;
                 if s.particles.has_changed().unwrap_or(false) {
                     let particles = s.particles.borrow_and_update().clone();
                     if wanted.contains("particles") {
@@ -113,8 +126,12 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
                 }
                 if s.telemetry.has_changed().unwrap_or(false) {
                     let samples = s.telemetry.borrow_and_update().clone();
-                    if wanted.contains("telemetry") && !samples.is_empty() {
-                        ok &= send_json(&mut socket, json!({"type": "telemetry", "samples": *samples})).await;
+                    let new: Vec<_> = samples.iter().filter(|t| t.seq > telemetry_seq).collect();
+                    if let Some(last) = new.last() {
+                        telemetry_seq = last.seq;
+                        if wanted.contains("telemetry") {
+                            ok &= send_json(&mut socket, json!({"type": "telemetry", "samples": new})).await;
+                        }
                     }
                 }
                 if pid.has_changed().unwrap_or(false) {

@@ -56,17 +56,25 @@ impl Drop for ServerGuard {
 }
 
 fn wall_us() -> u64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_micros() as u64)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as u64)
 }
 
 /// CPU seconds (user + system) of a process, from /proc.
 fn cpu_seconds(pid: u32) -> Result<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
     // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
-    let rest = stat.rsplit_once(')').map(|(_, r)| r).context("unexpected /proc stat")?;
+    let rest = stat
+        .rsplit_once(')')
+        .map(|(_, r)| r)
+        .context("unexpected /proc stat")?;
     let fields: Vec<&str> = rest.split_whitespace().collect();
     let ticks: f64 = fields.get(11).and_then(|v| v.parse().ok()).unwrap_or(0.0)
-        + fields.get(12).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+        + fields
+            .get(12)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(0.0);
     // USER_HZ is 100 on Linux.
     Ok(ticks / 100.0)
 }
@@ -75,9 +83,11 @@ fn rss_mb(pid: u32, field: &str) -> f64 {
     std::fs::read_to_string(format!("/proc/{pid}/status"))
         .ok()
         .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with(field))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
+            s.lines().find(|l| l.starts_with(field)).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|v| v.parse::<f64>().ok())
+            })
         })
         .map_or(0.0, |kb| kb / 1024.0)
 }
@@ -95,7 +105,9 @@ async fn post(addr: &str, path: &str, body: &str) -> Result<String> {
 }
 
 async fn client(url: String, tally: Arc<Mutex<Tally>>, until: Instant) -> Result<()> {
-    let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.context("WebSocket connect")?;
+    let (mut ws, _) = tokio_tungstenite::connect_async(&url)
+        .await
+        .context("WebSocket connect")?;
     let mut local = Tally::default();
     while let Ok(Some(msg)) = tokio::time::timeout_at(until.into(), ws.next()).await {
         match msg? {
@@ -104,7 +116,9 @@ async fn client(url: String, tally: Arc<Mutex<Tally>>, until: Instant) -> Result
                 if text.starts_with("{\"pose\"") || text.contains("\"type\":\"pose\"") {
                     let v: serde_json::Value = serde_json::from_str(&text)?;
                     if let Some(published) = v["pose"]["published_us"].as_u64() {
-                        local.latencies_ms.push(wall_us().saturating_sub(published) as f64 / 1e3);
+                        local
+                            .latencies_ms
+                            .push(wall_us().saturating_sub(published) as f64 / 1e3);
                         local.poses += 1;
                     }
                 }
@@ -115,8 +129,10 @@ async fn client(url: String, tally: Arc<Mutex<Tally>>, until: Instant) -> Result
                     local.map_bytes += bytes.len() as u64;
                 }
                 if bytes.first() == Some(&1) && bytes.len() >= 20 {
-                    let w = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
-                    let h = u32::from_le_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]) as usize;
+                    let w =
+                        u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
+                    let h =
+                        u32::from_le_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]) as usize;
                     local.map_cells = w * h;
                 }
             }
@@ -135,7 +151,10 @@ async fn client(url: String, tally: Arc<Mutex<Tally>>, until: Instant) -> Result
 /// Runs the benchmark.
 pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
     anyhow::ensure!((1..=1000).contains(&clients), "--clients must be 1…1000");
-    anyhow::ensure!(seconds.is_finite() && (1.0..=600.0).contains(&seconds), "--seconds must be 1…600");
+    anyhow::ensure!(
+        seconds.is_finite() && (1.0..=600.0).contains(&seconds),
+        "--seconds must be 1…600"
+    );
     let exe = std::env::current_exe().context("cannot find the botlab binary")?;
     let mut child = Command::new(exe)
         .args(["serve", "--bind", "127.0.0.1:0"])
@@ -148,10 +167,17 @@ pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
     let _guard = ServerGuard(child);
     let mut first = String::new();
     BufReader::new(stdout).read_line(&mut first)?;
-    let Some(addr) = first.trim().strip_prefix("listening on http://").map(str::to_string) else {
+    let Some(addr) = first
+        .trim()
+        .strip_prefix("listening on http://")
+        .map(str::to_string)
+    else {
         bail!("unexpected first line from the server: {first:?}");
     };
-    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
     let tally = Arc::new(Mutex::new(Tally::default()));
     let (cpu, wall) = runtime.block_on(async {
         // Let SLAM build the first map, then drive across the maze while everyone watches.
@@ -196,9 +222,18 @@ pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
     if json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
-        println!("{} WebSocket clients on every stream for {:.1} s (the robot driving across the maze):", clients, report.seconds);
-        println!("  server CPU {:.1}% of one core, RSS {:.1} MB (peak {:.1} MB)", report.server_cpu_percent_of_one_core, report.server_rss_mb, report.server_peak_rss_mb);
-        println!("  pose latency ms: median {:.2}, p99 {:.2}, max {:.2}; {:.1} poses/s per client", lat.median, p99, lat.max, report.pose_hz_per_client);
+        println!(
+            "{} WebSocket clients on every stream for {:.1} s (the robot driving across the maze):",
+            clients, report.seconds
+        );
+        println!(
+            "  server CPU {:.1}% of one core, RSS {:.1} MB (peak {:.1} MB)",
+            report.server_cpu_percent_of_one_core, report.server_rss_mb, report.server_peak_rss_mb
+        );
+        println!(
+            "  pose latency ms: median {:.2}, p99 {:.2}, max {:.2}; {:.1} poses/s per client",
+            lat.median, p99, lat.max, report.pose_hz_per_client
+        );
         println!(
             "  map stream {:.0} B/s per client ({} cells; the course bridge: {:.0} B/s); all streams {:.0} B/s per client",
             report.map_bytes_per_s_per_client, t.map_cells, bridge, report.all_bytes_per_s_per_client

@@ -25,9 +25,9 @@ pub struct LinkHealth {
     pub kind: &'static str,
     /// Whether telemetry arrives.
     pub connected: bool,
-    /// Telemetry messages per second of robot time.
+    /// Telemetry ticks per second of wall time (N times the robot's rate at `--speed N`).
     pub telemetry_hz: f64,
-    /// Lidar rotations per second of robot time.
+    /// Lidar rotations per second of wall time.
     pub scan_hz: f64,
     /// Frames dropped (bad checksums, garbage) since the start.
     pub dropped_frames: u64,

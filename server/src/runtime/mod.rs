@@ -307,7 +307,9 @@ impl Runtime {
             last_sync_us: None,
             next_control_us: None,
             last_control_us: None,
-            telemetry: Vec::new(),
+            telemetry: std::collections::VecDeque::new(),
+            telemetry_seq: 0,
+            nav_driving: false,
             control_steps: 0,
             rate_mark: (Instant::now(), 0, 0.0),
             last_status: Instant::now(),
@@ -377,11 +379,20 @@ struct RobotLoop {
     last_sync_us: Option<i64>,
     next_control_us: Option<i64>,
     last_control_us: Option<i64>,
-    telemetry: Vec<TelemetrySample>,
+    /// The last few seconds of loop telemetry; clients take the samples newer than the last
+    /// one they saw.
+    telemetry: std::collections::VecDeque<TelemetrySample>,
+    telemetry_seq: u64,
+    /// Whether navigation sent motion last step, so its end sends a stop.
+    nav_driving: bool,
     control_steps: u64,
     rate_mark: (Instant, u64, f64),
     last_status: Instant,
 }
+
+/// Telemetry samples kept for clients that read the stream less often than the loop writes it:
+/// about 2 s of the firmware's 220 Hz.
+const TELEMETRY_KEPT: usize = 500;
 
 /// Odometry and truth kept for SLAM, robot time.
 const HISTORY_US: i64 = 5_000_000;
@@ -445,9 +456,11 @@ impl RobotLoop {
                     ))
                 } else {
                     let pose = self.pose();
-                    self.teleop = None;
-                    self.nav
-                        .set_goal(goal, pose)
+                    let planned = self.nav.set_goal(goal, pose);
+                    if planned.is_ok() {
+                        self.teleop = None;
+                    }
+                    planned
                         .map(|()| self.nav.path().iter().map(|p| PoseDto::from(*p)).collect())
                         .map_err(|e| {
                             let kind = if e.code == "no_map" {
@@ -462,7 +475,10 @@ impl RobotLoop {
                 let _ = reply.send(result);
             }
             Request::CancelGoal(reply) => {
-                self.nav.cancel("user");
+                if self.nav.active() {
+                    self.nav.cancel("user");
+                    self.send_body(BodyCommand::ZERO);
+                }
                 self.publish_path();
                 let _ = reply.send(Ok(()));
             }
@@ -546,6 +562,13 @@ impl RobotLoop {
                 let _ = reply.send(result);
             }
             Request::SlamReset(reply) => {
+                // An empty map to localize on would stay empty: a reset maps again.
+                if self.slam_mode == SlamMode::LocalizationOnly {
+                    self.slam_mode = SlamMode::Full;
+                    self.slam_status.mode = self.slam_mode.name().into();
+                    self.slam
+                        .command(SlamCommand::SetMode(SlamMode::Full, None));
+                }
                 self.slam.command(SlamCommand::Reset);
                 let _ = reply.send(Ok(()));
             }
@@ -613,14 +636,21 @@ impl RobotLoop {
                 self.submit_ready_scans();
                 self.maybe_control(sample.time_us);
             }
-            LinkEvent::Telemetry(Message::Telemetry(t)) => self.telemetry.push(TelemetrySample {
-                t: t.utime as f64 * 1e-6,
-                cmd: t.cmd,
-                measured: t.measured,
-                wheel_target: t.wheel_target,
-                wheel_measured: t.wheel_measured,
-                pwm: t.pwm,
-            }),
+            LinkEvent::Telemetry(Message::Telemetry(t)) => {
+                self.telemetry_seq += 1;
+                if self.telemetry.len() >= TELEMETRY_KEPT {
+                    self.telemetry.pop_front();
+                }
+                self.telemetry.push_back(TelemetrySample {
+                    seq: self.telemetry_seq,
+                    t: t.utime as f64 * 1e-6,
+                    cmd: t.cmd,
+                    measured: t.measured,
+                    wheel_target: t.wheel_target,
+                    wheel_measured: t.wheel_measured,
+                    pwm: t.pwm,
+                });
+            }
             LinkEvent::Telemetry(Message::Gains(g)) => {
                 // The firmware's echo: what it really applied.
                 self.pid.send_modify(|s| {
@@ -752,11 +782,12 @@ impl RobotLoop {
         } else if let Some((cmd, _)) = self.teleop {
             self.send_body(cmd);
         } else {
-            let was_active = self.nav.active();
             let cmd = self.nav.step(pose, dt_s);
-            if was_active || cmd != BodyCommand::ZERO {
+            // While navigation drives, and once more when it stops (reached, failed, blocked).
+            if self.nav.active() || self.nav_driving {
                 self.send_body(cmd);
             }
+            self.nav_driving = self.nav.active();
         }
         self.publish_path();
         self.control_steps += 1;
@@ -771,7 +802,7 @@ impl RobotLoop {
         });
         self.publishers
             .telemetry
-            .send_replace(Arc::new(std::mem::take(&mut self.telemetry)));
+            .send_replace(Arc::new(self.telemetry.iter().copied().collect()));
     }
 
     fn publish_path(&mut self) {

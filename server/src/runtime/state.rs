@@ -68,6 +68,8 @@ pub struct ScanUpdate {
 /// One sample of the wheel speed loop, for live plots.
 #[derive(Debug, Clone, Copy, Serialize, Default, PartialEq)]
 pub struct TelemetrySample {
+    /// Sequence number, rising by one per sample.
+    pub seq: u64,
     /// Robot time, s.
     pub t: f64,
     /// Commanded body velocity: vx m/s, wz rad/s.
@@ -103,7 +105,7 @@ pub enum NavStatus {
         /// Distance from the goal at arrival, m.
         error_m: f64,
     },
-    /// The planner found no path (from the start or after a re-plan).
+    /// The planner found no path to a new goal, or none after the follower's settings changed.
     Failed {
         /// The goal.
         goal: PoseDto,
