@@ -407,10 +407,16 @@ impl RobotLoop {
         slam_results: Receiver<SlamResult>,
     ) {
         loop {
+            let mut handled = false;
             while let Ok(request) = requests.try_recv() {
                 if self.handle(request) {
                     return;
                 }
+                handled = true;
+            }
+            if handled {
+                // A client that reads the status after a request sees its effect.
+                self.publish_status(true);
             }
             let now = self.link.now_us();
             if self
