@@ -494,27 +494,35 @@ async fn the_estop_cancels_the_goal_stops_the_motors_and_refuses_commands_until_
     assert_eq!(s["estop"], true, "{s}");
     assert_eq!(s["navigation"]["state"], "cancelled", "{s}");
     assert_eq!(s["navigation"]["by"], "estop", "{s}");
-    // The firmware's own telemetry shows zero duty promptly.
-    let mut zero_at = None;
-    while engaged.elapsed() < secs(2.0) {
-        let Some(msg) = ws.next(secs(0.5)) else {
+    // The firmware's own telemetry shows zero duty within one controller tick (20 ms of robot
+    // time) of the moment the stop was sent, and from then on.
+    let stopped_s = r.json()["time_us"]
+        .as_f64()
+        .expect("the e-stop's robot time")
+        * 1e-6;
+    let tick_s = 0.02;
+    let mut after = Vec::new();
+    while engaged.elapsed() < secs(2.0) && after.len() < 50 {
+        let Some(WsMsg::Text(v)) = ws.next(secs(0.5)) else {
             continue;
         };
-        let WsMsg::Text(v) = msg else { continue };
         if v["type"] != "telemetry" {
             continue;
         }
-        let samples = v["samples"].as_array().cloned().unwrap_or_default();
-        if samples
-            .last()
-            .is_some_and(|t| t["pwm"] == json!([0.0, 0.0]))
-        {
-            zero_at = Some(engaged.elapsed());
-            break;
+        for t in v["samples"].as_array().cloned().unwrap_or_default() {
+            if t["t"].as_f64().is_some_and(|t| t > stopped_s + tick_s) {
+                after.push(t);
+            }
         }
     }
-    let zero_at = zero_at.expect("telemetry with pwm [0, 0] within 2 s of the e-stop");
-    assert!(zero_at < secs(0.5), "motors off after {zero_at:?}");
+    assert!(!after.is_empty(), "telemetry after the e-stop");
+    for t in &after {
+        assert_eq!(
+            t["pwm"],
+            json!([0.0, 0.0]),
+            "duty one tick after the stop: {t}"
+        );
+    }
     // And the robot stands still.
     tokio::time::sleep(Duration::from_millis(300)).await;
     let a = server.status().await;

@@ -93,10 +93,10 @@ pub async fn teleop(
     Ok(ok())
 }
 
-/// `POST /api/estop`.
+/// `POST /api/estop`: zero duty at once; answers with the robot time the stop was sent.
 pub async fn estop(State(s): Shared) -> Result<Json<Value>, ApiError> {
-    s.runtime.request(|r| Request::EStop(true, r)).await?;
-    Ok(ok())
+    let time_us = s.runtime.request(|r| Request::EStop(true, r)).await?;
+    Ok(Json(json!({"ok": true, "time_us": time_us})))
 }
 
 /// `DELETE /api/estop`.

@@ -217,8 +217,8 @@ pub enum Request {
     CancelGoal(Reply<()>),
     /// Drive directly (vx m/s, wz rad/s), for the teleop timeout.
     Teleop(f64, f64, Reply<()>),
-    /// Engage (true) or release the emergency stop.
-    EStop(bool, Reply<()>),
+    /// Engage (true) or release the emergency stop; replies with the robot time it was sent.
+    EStop(bool, Reply<i64>),
     /// New gains.
     SetPid(Box<PidSettings>, Reply<PidSettings>),
     /// Switch SLAM's mode.
@@ -533,7 +533,7 @@ impl RobotLoop {
                     self.send_body(BodyCommand::ZERO);
                 }
                 self.publish_status(true);
-                let _ = reply.send(Ok(()));
+                let _ = reply.send(Ok(self.link.now_us()));
             }
             Request::SetPid(settings, reply) => {
                 let settings = *settings;
