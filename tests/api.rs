@@ -914,9 +914,14 @@ async fn map_deltas_keep_the_clients_copy_equal_to_a_fresh_keyframe() {
         "the map changed: {} cells",
         copy.differing_cells(&initial)
     );
-    // Standing still, the map settles. The two connections sample it at different moments,
-    // so compare fresh keyframes with the states the deltas produced until one matches; a
-    // state of the same version must match exactly.
+    // Localizing only, the map stops changing (a mode change keeps the grid: no keyframe).
+    // The two connections sample it at different moments, so compare fresh keyframes with the
+    // states the deltas produced until one matches; a state of the same version must match
+    // exactly.
+    let r = server
+        .put("/api/slam/mode", r#"{"mode":"localization-only"}"#)
+        .await;
+    assert_eq!(r.status, 200, "{}", r.text());
     let mut history: Vec<MapCopy> = vec![copy.clone()];
     let mut closest = Vec::new();
     let matched = (0..20).any(|_| {

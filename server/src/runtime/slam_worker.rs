@@ -83,8 +83,11 @@ impl Engine {
     fn apply(&mut self, command: SlamCommand) {
         match command {
             SlamCommand::SetMode(mode, map) => {
+                // A new grid needs a new keyframe; the same grid in another mode does not.
+                if map.is_some() {
+                    self.epoch += 1;
+                }
                 let map = map.unwrap_or_else(|| self.slam.map().clone());
-                self.epoch += 1;
                 self.mode = mode;
                 self.slam = Slam::new(mode, self.config.clone(), map, self.pose);
                 self.global = false;
