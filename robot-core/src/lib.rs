@@ -7,6 +7,7 @@
 
 pub mod control;
 pub mod eval;
+pub mod exploration;
 pub mod geometry;
 pub mod grid;
 pub mod localization;

@@ -1,0 +1,305 @@
+//! Frontiers: unknown cells next to known-free ones, clustered 8-connected, each costed by the
+//! length of the path the robot would drive to reach it — not the straight line — on the free
+//! cells that keep its radius from obstacles. Frontiers it cannot reach are left out.
+
+use crate::geometry::Point2;
+use crate::grid::{is_free, Cell, OccupancyGrid, NEIGHBOURS_8};
+use crate::planning::ObstacleDistanceGrid;
+use serde::{Deserialize, Serialize};
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+/// Frontier detection settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FrontierConfig {
+    /// The robot's radius: cells closer than this to an obstacle cannot be driven through, m.
+    pub robot_radius_m: f64,
+    /// Clusters shorter than this (cells × resolution) are noise, not frontiers, m.
+    pub min_size_m: f64,
+    /// How much a metre of frontier is worth against a metre of driving, when choosing.
+    pub size_gain: f64,
+}
+
+impl Default for FrontierConfig {
+    fn default() -> Self {
+        FrontierConfig {
+            robot_radius_m: 0.1,
+            min_size_m: 0.15,
+            size_gain: 0.5,
+        }
+    }
+}
+
+/// One frontier the robot can reach.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Frontier {
+    /// Mean of its cells' centres.
+    pub centroid: Point2,
+    /// Cells × resolution, m.
+    pub size_m: f64,
+    /// Number of unknown cells in it.
+    pub cells: usize,
+    /// The reachable free cell beside it nearest (by path) to the robot: where to drive.
+    pub goal: Point2,
+    /// Length of the path from the robot to `goal`, m.
+    pub path_distance_m: f64,
+    /// Path distance minus the size gain: lower is better.
+    pub cost: f64,
+}
+
+/// What a detection found.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Detection {
+    /// Reachable frontiers, cheapest first.
+    pub frontiers: Vec<Frontier>,
+    /// Clusters big enough but not reachable with the robot's radius.
+    pub unreachable: usize,
+    /// Clusters below the minimum size.
+    pub too_small: usize,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+struct Open(f64, usize);
+
+impl Eq for Open {}
+
+impl Ord for Open {
+    fn cmp(&self, other: &Self) -> Ordering {
+        other.0.total_cmp(&self.0).then_with(|| other.1.cmp(&self.1))
+    }
+}
+
+impl PartialOrd for Open {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// Path distances (m) from `start` over traversable cells: known free and farther than the
+/// radius from obstacles (the planner's rule). The start itself is always a source, so a robot the map shows a little too
+/// close to a wall can still get out.
+pub fn path_distances(grid: &OccupancyGrid, start: Point2, robot_radius_m: f64) -> Vec<f64> {
+    let distances = ObstacleDistanceGrid::exact(grid);
+    let (w, h) = (grid.width() as i64, grid.height() as i64);
+    let res = grid.resolution_m();
+    let traversable = |i: usize| is_free(grid.cells()[i]) && distances.at_index(i) > robot_radius_m;
+    let mut dist = vec![f64::INFINITY; grid.cells().len()];
+    let Some(s) = grid.index(grid.cell_of(start)) else {
+        return dist;
+    };
+    dist[s] = 0.0;
+    let mut open = BinaryHeap::from([Open(0.0, s)]);
+    while let Some(Open(d, i)) = open.pop() {
+        if d > dist[i] {
+            continue;
+        }
+        let (x, y) = ((i as i64) % w, (i as i64) / w);
+        for (dx, dy) in NEIGHBOURS_8 {
+            let (nx, ny) = (x + dx, y + dy);
+            if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                continue;
+            }
+            let n = (ny * w + nx) as usize;
+            if !traversable(n) {
+                continue;
+            }
+            let step = if dx != 0 && dy != 0 { std::f64::consts::SQRT_2 } else { 1.0 } * res;
+            if d + step < dist[n] {
+                dist[n] = d + step;
+                open.push(Open(d + step, n));
+            }
+        }
+    }
+    dist
+}
+
+/// Finds the frontiers of `grid` reachable from `robot`, cheapest first.
+pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConfig) -> Detection {
+    let dist = path_distances(grid, robot, config.robot_radius_m);
+    let (w, h) = (grid.width() as i64, grid.height() as i64);
+    let cells = grid.cells();
+    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < w && y < h;
+    let is_frontier = |x: i64, y: i64| {
+        cells[(y * w + x) as usize] == 0
+            && NEIGHBOURS_8
+                .iter()
+                .any(|(dx, dy)| inside(x + dx, y + dy) && is_free(cells[((y + dy) * w + x + dx) as usize]))
+    };
+    let mut seen = vec![false; cells.len()];
+    let mut detection = Detection::default();
+    for start in 0..cells.len() {
+        let (sx, sy) = ((start as i64) % w, (start as i64) / w);
+        if seen[start] || !is_frontier(sx, sy) {
+            continue;
+        }
+        // Flood the 8-connected cluster of frontier cells.
+        seen[start] = true;
+        let mut stack = vec![(sx, sy)];
+        let (mut count, mut cx, mut cy) = (0usize, 0.0, 0.0);
+        let mut best: Option<(f64, usize)> = None;
+        while let Some((x, y)) = stack.pop() {
+            count += 1;
+            let c = grid.cell_center(Cell::new(x, y));
+            (cx, cy) = (cx + c.x, cy + c.y);
+            for (dx, dy) in NEIGHBOURS_8 {
+                let (nx, ny) = (x + dx, y + dy);
+                if !inside(nx, ny) {
+                    continue;
+                }
+                let n = (ny * w + nx) as usize;
+                if is_free(cells[n]) && dist[n].is_finite() && best.is_none_or(|b| dist[n] < b.0) {
+                    best = Some((dist[n], n));
+                }
+                if !seen[n] && is_frontier(nx, ny) {
+                    seen[n] = true;
+                    stack.push((nx, ny));
+                }
+            }
+        }
+        let size_m = count as f64 * grid.resolution_m();
+        if size_m < config.min_size_m {
+            detection.too_small += 1;
+            continue;
+        }
+        let Some((path_distance_m, goal)) = best else {
+            detection.unreachable += 1;
+            continue;
+        };
+        detection.frontiers.push(Frontier {
+            centroid: Point2::new(cx / count as f64, cy / count as f64),
+            size_m,
+            cells: count,
+            goal: grid.cell_center(grid.cell_at_index(goal)),
+            path_distance_m,
+            cost: path_distance_m - config.size_gain * size_m,
+        });
+    }
+    detection.frontiers.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+    detection
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grid from rows of characters, top row first: `#` occupied, `.` free, `?` unknown.
+    pub(crate) fn grid(rows: &[&str], res: f64) -> OccupancyGrid {
+        let h = rows.len();
+        let w = rows[0].len();
+        let mut g = OccupancyGrid::new(w, h, res, Point2::new(0.0, 0.0)).expect("grid");
+        for (r, row) in rows.iter().enumerate() {
+            for (x, ch) in row.chars().enumerate() {
+                let v = match ch {
+                    '#' => 100,
+                    '.' => -100,
+                    _ => 0,
+                };
+                g.set(Cell::new(x as i64, (h - 1 - r) as i64), v);
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn frontiers_are_found_clustered_and_sorted_by_path_distance() {
+        // Two openings into unknown space: one near the robot, one far.
+        let g = grid(
+            &[
+                "####################",
+                "#..................?",
+                "#..................?",
+                "#..................?",
+                "#..................?",
+                "#..................#",
+                "#..................#",
+                "#..................#",
+                "#..................#",
+                "#????##############",
+            ],
+            0.1,
+        );
+        let robot = Point2::new(0.35, 0.35);
+        let d = find_frontiers(&g, robot, &FrontierConfig::default());
+        assert_eq!(d.frontiers.len(), 2, "{d:?}");
+        // The bottom-left opening is nearer than the right one.
+        assert!(d.frontiers[0].centroid.y < 0.1 && d.frontiers[0].centroid.x < 0.6, "{d:?}");
+        assert!(d.frontiers[1].centroid.x > 1.8);
+        assert!(d.frontiers[0].path_distance_m < d.frontiers[1].path_distance_m);
+        assert_eq!(d.frontiers[0].cells, 4);
+    }
+
+    #[test]
+    fn the_cost_is_the_driven_distance_not_the_straight_line() {
+        // The frontier is just behind a wall from the robot: straight-line near, path far.
+        let g = grid(
+            &[
+                "###############",
+                "#.............#",
+                "#.............#",
+                "#.............#",
+                "#..#########..#",
+                "#..#???????#..#",
+                "#..#???????#..#",
+                "#..#.......#..#",
+                "#..#.......#..#",
+                "#..#.......#..#",
+                "#..#.......#..#",
+                "#.............#",
+                "###############",
+            ],
+            0.1,
+        );
+        let robot = Point2::new(0.75, 1.05);
+        let narrow = FrontierConfig {
+            robot_radius_m: 0.05,
+            ..Default::default()
+        };
+        let d = find_frontiers(&g, robot, &narrow);
+        let f = &d.frontiers[0];
+        let straight = robot.distance_to(f.goal);
+        assert!(f.path_distance_m > straight + 0.8, "path {} vs straight {straight}", f.path_distance_m);
+    }
+
+    #[test]
+    fn a_frontier_behind_a_gap_narrower_than_the_robot_is_rejected() {
+        // The room on the right opens into unknown space, but its door is one 0.1 m cell wide
+        // and the robot's radius is 0.1 m.
+        let g = grid(
+            &[
+                "#############",
+                "#.....#.....?",
+                "#.....#.....?",
+                "#...........?",
+                "#.....#.....?",
+                "#.....#.....?",
+                "#############",
+            ],
+            0.1,
+        );
+        let d = find_frontiers(&g, Point2::new(0.25, 0.35), &FrontierConfig::default());
+        assert!(d.frontiers.is_empty(), "{d:?}");
+        assert_eq!(d.unreachable, 1);
+        // A thinner robot gets through.
+        let thin = FrontierConfig {
+            robot_radius_m: 0.04,
+            ..Default::default()
+        };
+        assert_eq!(find_frontiers(&g, Point2::new(0.25, 0.35), &thin).frontiers.len(), 1);
+    }
+
+    #[test]
+    fn specks_below_the_minimum_size_are_not_frontiers() {
+        let g = grid(&["#####", "#...#", "#.?.#", "#...#", "#####"], 0.1);
+        let d = find_frontiers(&g, Point2::new(0.15, 0.15), &FrontierConfig::default());
+        assert!(d.frontiers.is_empty());
+        assert_eq!(d.too_small, 1);
+    }
+
+    #[test]
+    fn a_fully_known_map_has_no_frontiers() {
+        let g = grid(&["#####", "#...#", "#...#", "#####"], 0.1);
+        let d = find_frontiers(&g, Point2::new(0.25, 0.15), &FrontierConfig::default());
+        assert_eq!(d, Detection::default());
+    }
+}
