@@ -66,7 +66,10 @@ impl Eq for Open {}
 
 impl Ord for Open {
     fn cmp(&self, other: &Self) -> Ordering {
-        other.0.total_cmp(&self.0).then_with(|| other.1.cmp(&self.1))
+        other
+            .0
+            .total_cmp(&self.0)
+            .then_with(|| other.1.cmp(&self.1))
     }
 }
 
@@ -104,7 +107,11 @@ pub fn path_distances(grid: &OccupancyGrid, start: Point2, robot_radius_m: f64) 
             if !traversable(n) {
                 continue;
             }
-            let step = if dx != 0 && dy != 0 { std::f64::consts::SQRT_2 } else { 1.0 } * res;
+            let step = if dx != 0 && dy != 0 {
+                std::f64::consts::SQRT_2
+            } else {
+                1.0
+            } * res;
             if d + step < dist[n] {
                 dist[n] = d + step;
                 open.push(Open(d + step, n));
@@ -122,9 +129,9 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
     let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < w && y < h;
     let is_frontier = |x: i64, y: i64| {
         cells[(y * w + x) as usize] == 0
-            && NEIGHBOURS_8
-                .iter()
-                .any(|(dx, dy)| inside(x + dx, y + dy) && is_free(cells[((y + dy) * w + x + dx) as usize]))
+            && NEIGHBOURS_8.iter().any(|(dx, dy)| {
+                inside(x + dx, y + dy) && is_free(cells[((y + dy) * w + x + dx) as usize])
+            })
     };
     let mut seen = vec![false; cells.len()];
     let mut detection = Detection::default();
@@ -175,12 +182,14 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
             cost: path_distance_m - config.size_gain * size_m,
         });
     }
-    detection.frontiers.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+    detection
+        .frontiers
+        .sort_by(|a, b| a.cost.total_cmp(&b.cost));
     detection
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A grid from rows of characters, top row first: `#` occupied, `.` free, `?` unknown.
@@ -223,7 +232,10 @@ mod tests {
         let d = find_frontiers(&g, robot, &FrontierConfig::default());
         assert_eq!(d.frontiers.len(), 2, "{d:?}");
         // The bottom-left opening is nearer than the right one.
-        assert!(d.frontiers[0].centroid.y < 0.1 && d.frontiers[0].centroid.x < 0.6, "{d:?}");
+        assert!(
+            d.frontiers[0].centroid.y < 0.1 && d.frontiers[0].centroid.x < 0.6,
+            "{d:?}"
+        );
         assert!(d.frontiers[1].centroid.x > 1.8);
         assert!(d.frontiers[0].path_distance_m < d.frontiers[1].path_distance_m);
         assert_eq!(d.frontiers[0].cells, 4);
@@ -258,7 +270,11 @@ mod tests {
         let d = find_frontiers(&g, robot, &narrow);
         let f = &d.frontiers[0];
         let straight = robot.distance_to(f.goal);
-        assert!(f.path_distance_m > straight + 0.8, "path {} vs straight {straight}", f.path_distance_m);
+        assert!(
+            f.path_distance_m > straight + 0.8,
+            "path {} vs straight {straight}",
+            f.path_distance_m
+        );
     }
 
     #[test]
@@ -285,7 +301,12 @@ mod tests {
             robot_radius_m: 0.04,
             ..Default::default()
         };
-        assert_eq!(find_frontiers(&g, Point2::new(0.25, 0.35), &thin).frontiers.len(), 1);
+        assert_eq!(
+            find_frontiers(&g, Point2::new(0.25, 0.35), &thin)
+                .frontiers
+                .len(),
+            1
+        );
     }
 
     #[test]
