@@ -1,0 +1,66 @@
+// @ts-check
+// The page's model of the robot, fed messages as the WebSocket delivers them.
+
+import { describe, it } from 'node:test';
+import assert from 'node:assert/strict';
+import { RobotState } from '../../../web/robotstate.js';
+import { encodeDelta, encodeKeyframe, encodeParticles, syntheticMaze } from '../../../web/synthetic.js';
+
+/**
+ * @param {{x: number, y: number, theta: number}} pose
+ * @param {{x: number, y: number, theta: number}} odometry
+ */
+const poseMessage = (pose, odometry) => JSON.stringify({ type: 'pose', pose: { pose, odometry, truth: null, time_us: 1, published_us: Date.now() * 1000 } });
+
+describe('robot state', () => {
+  it('holds the map with its deltas applied, and says what changed', () => {
+    const s = new RobotState();
+    /** @type {unknown[]} */
+    const events = [];
+    s.on('map', (e) => events.push(e));
+    const map = syntheticMaze(64, 48);
+    s.handleBinary(encodeKeyframe(map));
+    s.handleBinary(encodeDelta(map.epoch, 5, [{ x: 16, y: 0, w: 2, h: 1, cells: new Int8Array([7, 8]) }]));
+    assert.deepEqual(events, [{ full: true, rects: [] }, { full: false, rects: [{ x: 16, y: 0, w: 2, h: 1 }] }]);
+    assert.equal(s.map?.version, 5);
+    assert.deepEqual([...(s.map?.cells.subarray(16, 18) ?? [])], [7, 8]);
+    // A delta of an old epoch is counted, not applied.
+    s.handleBinary(encodeDelta(map.epoch + 1, 6, []));
+    assert.equal(s.badFrames, 1);
+    assert.equal(s.map?.version, 5);
+  });
+
+  it('counts bad frames and bad JSON instead of throwing', () => {
+    const s = new RobotState();
+    s.handleBinary(new ArrayBuffer(3));
+    s.handleText('{not json');
+    assert.equal(s.badFrames, 2);
+  });
+
+  it('draws the odometry trail in the map frame, anchored at the first pose', () => {
+    const s = new RobotState();
+    s.handleText(poseMessage({ x: 1, y: 1, theta: Math.PI / 2 }, { x: 0, y: 0, theta: 0 }));
+    s.handleText(poseMessage({ x: 1, y: 1.5, theta: Math.PI / 2 }, { x: 0.5, y: 0, theta: 0 }));
+    const last = s.trails.odometry.at(s.trails.odometry.length - 1);
+    assert.ok(Math.abs(last.x - 1) < 1e-9 && Math.abs(last.y - 1.5) < 1e-9, JSON.stringify(last));
+    assert.equal(s.trails.slam.length, 2);
+  });
+
+  it('keeps particles, telemetry and status', () => {
+    const s = new RobotState();
+    s.handleBinary(encodeParticles([1, 2, 3, 0.5]));
+    assert.equal(s.particles?.count, 1);
+    let added = 0;
+    s.on('telemetry', (n) => { added += n; });
+    s.handleText(JSON.stringify({ type: 'telemetry', samples: [{ seq: 1, t: 0.1, cmd: [0, 0], measured: [0, 0], wheel_target: [0, 0], wheel_measured: [0, 0], pwm: [0, 0] }] }));
+    assert.equal(added, 1);
+    /** @type {string[]} */
+    const states = [];
+    s.on('status', (st) => states.push(st.navigation.state));
+    s.handleText(JSON.stringify({ type: 'status', status: { navigation: { state: 'idle' } } }));
+    assert.deepEqual(states, ['idle']);
+    assert.equal(s.frontiers, null, 'no frontiers before the server streams them');
+    s.handleText(JSON.stringify({ type: 'frontiers', frontiers: [{ x: 1, y: 2, size_m: 0.4, path_distance_m: 3 }] }));
+    assert.equal(/** @type {any} */ (s).frontiers.length, 1);
+  });
+});

@@ -1,0 +1,218 @@
+// @ts-check
+/**
+ * The WebSocket's binary frames (docs/api.md, "Binary frames"), decoded without the DOM.
+ *
+ * Every frame starts with a 4-byte header whose byte 0 is the type. Numbers are little-endian.
+ * Decoders check lengths and throw a `FrameError` on a frame that does not fit its own header,
+ * so a bad frame is counted and skipped, never half-applied.
+ * @module
+ */
+
+/** The streams of `/ws`, for `{"subscribe": [...]}` (a server ignores names it does not know). */
+export const STREAMS = /** @type {const} */ (['status', 'pose', 'map', 'particles', 'scan', 'path', 'telemetry', 'pid', 'frontiers']);
+
+export const FRAME_KEYFRAME = 1;
+export const FRAME_DELTA = 2;
+export const FRAME_PARTICLES = 3;
+export const FRAME_SCAN = 4;
+
+const KEYFRAME_HEADER_BYTES = 32;
+const DELTA_HEADER_BYTES = 16;
+const TILE_HEADER_BYTES = 8;
+const PARTICLES_HEADER_BYTES = 8;
+const PARTICLE_BYTES = 16;
+const SCAN_HEADER_BYTES = 20;
+const BEAM_BYTES = 8;
+
+/** A frame that does not match the layout of docs/api.md. */
+export class FrameError extends Error {
+  /** @param {string} message */
+  constructor(message) {
+    super(message);
+    this.name = 'FrameError';
+  }
+}
+
+/**
+ * The occupancy grid: int8 log-odds, row-major, row 0 the lowest y (see grid.js for what the
+ * values mean).
+ * @typedef {object} GridMap
+ * @property {number} epoch grid replaced (mode change, reset, loaded map)
+ * @property {number} version changes with every update
+ * @property {number} width cells
+ * @property {number} height cells
+ * @property {number} resolutionM metres per cell
+ * @property {number} originXM x of the lower-left corner of cell (0, 0), m
+ * @property {number} originYM y of the lower-left corner of cell (0, 0), m
+ * @property {Int8Array} cells width·height log-odds
+ */
+
+/** A block of cells, in cells. @typedef {{x: number, y: number, w: number, h: number}} CellRect */
+
+/** @typedef {{x: number, y: number, theta: number}} Pose */
+
+/**
+ * Particles as one flat array: x m, y m, theta rad, weight for each.
+ * @typedef {{count: number, data: Float32Array}} Particles
+ */
+
+/**
+ * A lidar scan in the robot frame, with the estimated pose of the robot when it arrived.
+ * @typedef {object} Scan
+ * @property {Pose} poseInMap
+ * @property {Float32Array} anglesRad counter-clockwise from forward
+ * @property {Float32Array} rangesM 0 = no return
+ */
+
+/**
+ * @typedef {{type: 'keyframe', map: GridMap}
+ *   | {type: 'delta', epoch: number, version: number, tiles: DeltaTile[]}
+ *   | {type: 'particles', particles: Particles}
+ *   | {type: 'scan', scan: Scan}} Frame
+ */
+
+/** @typedef {CellRect & {cells: Int8Array}} DeltaTile */
+
+/**
+ * The type byte of a frame.
+ * @param {ArrayBuffer} buf
+ * @returns {number}
+ */
+export function frameType(buf) {
+  if (buf.byteLength < 4) throw new FrameError(`frame of ${buf.byteLength} bytes has no header`);
+  return new DataView(buf).getUint8(0);
+}
+
+/**
+ * Decodes any binary frame.
+ * @param {ArrayBuffer} buf
+ * @returns {Frame}
+ */
+export function decodeFrame(buf) {
+  const type = frameType(buf);
+  switch (type) {
+    case FRAME_KEYFRAME: return { type: 'keyframe', map: decodeKeyframe(buf) };
+    case FRAME_DELTA: return { type: 'delta', ...decodeDelta(buf) };
+    case FRAME_PARTICLES: return { type: 'particles', particles: decodeParticles(buf) };
+    case FRAME_SCAN: return { type: 'scan', scan: decodeScan(buf) };
+    default: throw new FrameError(`unknown frame type ${type}`);
+  }
+}
+
+/**
+ * @param {ArrayBuffer} buf
+ * @returns {GridMap}
+ */
+export function decodeKeyframe(buf) {
+  expectAtLeast(buf, KEYFRAME_HEADER_BYTES, 'keyframe header');
+  const v = new DataView(buf);
+  const width = v.getUint32(12, true);
+  const height = v.getUint32(16, true);
+  expectAtLeast(buf, KEYFRAME_HEADER_BYTES + width * height, `keyframe of ${width}×${height} cells`);
+  return {
+    epoch: v.getUint32(4, true),
+    version: v.getUint32(8, true),
+    width,
+    height,
+    resolutionM: v.getFloat32(20, true),
+    originXM: v.getFloat32(24, true),
+    originYM: v.getFloat32(28, true),
+    cells: new Int8Array(buf.slice(KEYFRAME_HEADER_BYTES, KEYFRAME_HEADER_BYTES + width * height)),
+  };
+}
+
+/**
+ * The tiles of a delta frame. Their cells are views into `buf`.
+ * @param {ArrayBuffer} buf
+ * @returns {{epoch: number, version: number, tiles: DeltaTile[]}}
+ */
+export function decodeDelta(buf) {
+  expectAtLeast(buf, DELTA_HEADER_BYTES, 'delta header');
+  const v = new DataView(buf);
+  const count = v.getUint32(12, true);
+  /** @type {DeltaTile[]} */
+  const tiles = [];
+  let at = DELTA_HEADER_BYTES;
+  for (let i = 0; i < count; i++) {
+    expectAtLeast(buf, at + TILE_HEADER_BYTES, `header of tile ${i}`);
+    const x = v.getUint16(at, true);
+    const y = v.getUint16(at + 2, true);
+    const w = v.getUint16(at + 4, true);
+    const h = v.getUint16(at + 6, true);
+    at += TILE_HEADER_BYTES;
+    expectAtLeast(buf, at + w * h, `cells of tile ${i}`);
+    tiles.push({ x, y, w, h, cells: new Int8Array(buf, at, w * h) });
+    at += w * h;
+  }
+  return { epoch: v.getUint32(4, true), version: v.getUint32(8, true), tiles };
+}
+
+/**
+ * Writes a delta's tiles into `map`. A delta of another epoch, or with a tile outside the map,
+ * is not applied at all (the server sends a keyframe when the grid changes shape).
+ * @param {GridMap} map
+ * @param {{epoch: number, version: number, tiles: DeltaTile[]}} delta
+ * @returns {CellRect[] | null} the rectangles that changed, or null if the delta did not apply
+ */
+export function applyDelta(map, delta) {
+  if (delta.epoch !== map.epoch) return null;
+  for (const t of delta.tiles) {
+    if (t.x + t.w > map.width || t.y + t.h > map.height) return null;
+  }
+  for (const t of delta.tiles) {
+    for (let row = 0; row < t.h; row++) {
+      map.cells.set(t.cells.subarray(row * t.w, (row + 1) * t.w), (t.y + row) * map.width + t.x);
+    }
+  }
+  map.version = delta.version;
+  return delta.tiles.map(({ x, y, w, h }) => ({ x, y, w, h }));
+}
+
+/**
+ * @param {ArrayBuffer} buf
+ * @returns {Particles}
+ */
+export function decodeParticles(buf) {
+  expectAtLeast(buf, PARTICLES_HEADER_BYTES, 'particles header');
+  const v = new DataView(buf);
+  const count = v.getUint32(4, true);
+  expectAtLeast(buf, PARTICLES_HEADER_BYTES + PARTICLE_BYTES * count, `${count} particles`);
+  const data = new Float32Array(count * 4);
+  for (let i = 0, at = PARTICLES_HEADER_BYTES; i < data.length; i++, at += 4) {
+    data[i] = v.getFloat32(at, true);
+  }
+  return { count, data };
+}
+
+/**
+ * @param {ArrayBuffer} buf
+ * @returns {Scan}
+ */
+export function decodeScan(buf) {
+  expectAtLeast(buf, SCAN_HEADER_BYTES, 'scan header');
+  const v = new DataView(buf);
+  const count = v.getUint32(4, true);
+  expectAtLeast(buf, SCAN_HEADER_BYTES + BEAM_BYTES * count, `${count} beams`);
+  const anglesRad = new Float32Array(count);
+  const rangesM = new Float32Array(count);
+  for (let i = 0, at = SCAN_HEADER_BYTES; i < count; i++, at += BEAM_BYTES) {
+    anglesRad[i] = v.getFloat32(at, true);
+    rangesM[i] = v.getFloat32(at + 4, true);
+  }
+  return {
+    poseInMap: { x: v.getFloat32(8, true), y: v.getFloat32(12, true), theta: v.getFloat32(16, true) },
+    anglesRad,
+    rangesM,
+  };
+}
+
+/**
+ * @param {ArrayBuffer} buf
+ * @param {number} bytes
+ * @param {string} what
+ */
+function expectAtLeast(buf, bytes, what) {
+  if (buf.byteLength < bytes) {
+    throw new FrameError(`${what} needs ${bytes} bytes, the frame has ${buf.byteLength}`);
+  }
+}

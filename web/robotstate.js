@@ -1,0 +1,222 @@
+// @ts-check
+/**
+ * What the page knows about the robot: the newest value of every stream, the map with its
+ * deltas applied, the trails and the telemetry history. Fed the WebSocket's messages, as text or
+ * as binary frames; no DOM.
+ * @module
+ */
+
+import { FrameError, STREAMS, applyDelta, decodeFrame } from './protocol.js';
+import { RateMeter } from './rates.js';
+import { TelemetryBuffer } from './telemetry.js';
+import { Trail } from './trail.js';
+import { compose, mapFromOdom } from './geometry.js';
+
+/** @typedef {import('./protocol.js').GridMap} GridMap */
+/** @typedef {import('./protocol.js').CellRect} CellRect */
+/** @typedef {import('./protocol.js').Pose} Pose */
+/** @typedef {import('./protocol.js').Particles} Particles */
+/** @typedef {import('./protocol.js').Scan} Scan */
+/** @typedef {import('./types.js').Status} Status */
+/** @typedef {import('./types.js').PidSettings} PidSettings */
+/** @typedef {import('./types.js').TextMessage} TextMessage */
+/** @typedef {import('./types.js').Frontier} Frontier */
+/** @typedef {typeof STREAMS[number]} Stream */
+
+const TRAIL_POINTS = 20000;
+const TRAIL_STEP_M = 0.01;
+
+/**
+ * @typedef {object} StateEvents
+ * @property {{full: boolean, rects: CellRect[]}} map a keyframe (full) or the tiles of a delta
+ * @property {Status} status
+ * @property {PidSettings} pid
+ * @property {number} telemetry samples added
+ * @property {Pose[]} path
+ * @property {Frontier[]} frontiers
+ * @property {{code: string, message: string}} error an error message from the server
+ */
+
+export class RobotState {
+  constructor() {
+    /** @type {GridMap | null} */
+    this.map = null;
+    /** @type {Pose | null} the fused estimate, at the control rate */
+    this.pose = null;
+    /** @type {Pose | null} */
+    this.odometry = null;
+    /** @type {Pose | null} */
+    this.truth = null;
+    /** Robot time of the newest pose, µs. */
+    this.poseTimeUs = 0;
+    /** Wall-clock latency of the newest pose, ms (the server stamps `published_us`). */
+    this.poseLatencyMs = NaN;
+    /** @type {Status | null} */
+    this.status = null;
+    /** @type {Pose[]} */
+    this.path = [];
+    /** @type {Particles | null} */
+    this.particles = null;
+    /** @type {Scan | null} */
+    this.scan = null;
+    /** @type {PidSettings | null} */
+    this.pid = null;
+    /** @type {Frontier[] | null} null until the server streams frontiers */
+    this.frontiers = null;
+    this.telemetry = new TelemetryBuffer();
+    this.trails = {
+      slam: new Trail(TRAIL_POINTS, TRAIL_STEP_M),
+      odometry: new Trail(TRAIL_POINTS, TRAIL_STEP_M),
+      truth: new Trail(TRAIL_POINTS, TRAIL_STEP_M),
+    };
+    /** @type {Pose | null} where the odometry trail is anchored in the map */
+    this.mapFromOdom = null;
+    /** @type {Record<Stream, RateMeter>} messages per second, per stream */
+    this.rates = /** @type {any} */ (Object.fromEntries(STREAMS.map((s) => [s, new RateMeter()])));
+    this.telemetryRate = new RateMeter();
+    /** Frames that did not decode, or deltas that did not apply. */
+    this.badFrames = 0;
+    /** Goes up with every change that the map view draws. */
+    this.revision = 0;
+    /** @type {{[K in keyof StateEvents]?: Array<(v: StateEvents[K]) => void>}} */
+    this.listeners = {};
+  }
+
+  /**
+   * @template {keyof StateEvents} K
+   * @param {K} event
+   * @param {(v: StateEvents[K]) => void} fn
+   */
+  on(event, fn) {
+    (this.listeners[event] ??= /** @type {any} */ ([])).push(fn);
+  }
+
+  /**
+   * @template {keyof StateEvents} K
+   * @param {K} event
+   * @param {StateEvents[K]} value
+   */
+  #emit(event, value) {
+    for (const fn of this.listeners[event] ?? []) fn(value);
+  }
+
+  /**
+   * @param {string} text a JSON message
+   * @param {number} [nowMs]
+   */
+  handleText(text, nowMs = performance.now()) {
+    /** @type {TextMessage} */
+    let msg;
+    try { msg = JSON.parse(text); } catch { this.badFrames++; return; }
+    switch (msg.type) {
+      case 'pose': {
+        this.rates.pose.add(nowMs);
+        const { pose, odometry, truth, time_us, published_us } = msg.pose;
+        this.pose = pose;
+        this.odometry = odometry;
+        this.truth = truth;
+        this.poseTimeUs = time_us;
+        this.poseLatencyMs = Date.now() - published_us / 1000;
+        this.mapFromOdom ??= mapFromOdom(pose, odometry);
+        this.trails.slam.push(pose.x, pose.y);
+        const odomInMap = compose(this.mapFromOdom, odometry);
+        this.trails.odometry.push(odomInMap.x, odomInMap.y);
+        if (truth) this.trails.truth.push(truth.x, truth.y);
+        this.revision++;
+        break;
+      }
+      case 'status':
+        this.rates.status.add(nowMs);
+        this.status = msg.status;
+        this.revision++;
+        this.#emit('status', msg.status);
+        break;
+      case 'path':
+        this.rates.path.add(nowMs);
+        this.path = msg.path;
+        this.revision++;
+        this.#emit('path', msg.path);
+        break;
+      case 'telemetry': {
+        this.rates.telemetry.add(nowMs);
+        const added = this.telemetry.push(msg.samples);
+        this.telemetryRate.add(nowMs, added);
+        this.#emit('telemetry', added);
+        break;
+      }
+      case 'pid':
+        this.rates.pid.add(nowMs);
+        this.pid = msg.pid;
+        this.#emit('pid', msg.pid);
+        break;
+      case 'frontiers':
+        this.rates.frontiers.add(nowMs);
+        this.frontiers = msg.frontiers;
+        this.revision++;
+        this.#emit('frontiers', msg.frontiers);
+        break;
+      case 'error':
+        this.#emit('error', msg.error);
+        break;
+      default:
+        break;
+    }
+  }
+
+  /**
+   * @param {ArrayBuffer} buf a binary frame
+   * @param {number} [nowMs]
+   */
+  handleBinary(buf, nowMs = performance.now()) {
+    let frame;
+    try {
+      frame = decodeFrame(buf);
+    } catch (e) {
+      if (!(e instanceof FrameError)) throw e;
+      this.badFrames++;
+      return;
+    }
+    switch (frame.type) {
+      case 'keyframe':
+        this.rates.map.add(nowMs);
+        this.map = frame.map;
+        this.revision++;
+        this.#emit('map', { full: true, rects: [] });
+        break;
+      case 'delta': {
+        if (!this.map) return;
+        const rects = applyDelta(this.map, frame);
+        if (!rects) { this.badFrames++; return; }
+        this.rates.map.add(nowMs);
+        this.revision++;
+        this.#emit('map', { full: false, rects });
+        break;
+      }
+      case 'particles':
+        this.rates.particles.add(nowMs);
+        this.particles = frame.particles;
+        this.revision++;
+        break;
+      case 'scan':
+        this.rates.scan.add(nowMs);
+        this.scan = frame.scan;
+        this.revision++;
+        break;
+    }
+  }
+
+  /**
+   * Sets a goal's path as POST /api/goal returned it, before the stream confirms it.
+   * @param {Pose[]} path
+   */
+  setPath(path) {
+    this.path = path;
+    this.revision++;
+  }
+
+  clearTrails() {
+    for (const t of Object.values(this.trails)) t.clear();
+    this.mapFromOdom = this.pose && this.odometry ? mapFromOdom(this.pose, this.odometry) : null;
+    this.revision++;
+  }
+}

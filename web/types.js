@@ -1,0 +1,104 @@
+// @ts-check
+/**
+ * The JSON shapes of docs/api.md, as JSDoc types for the type checker. No code.
+ * @module
+ */
+
+/** @typedef {import('./protocol.js').Pose} Pose */
+
+/**
+ * @typedef {object} LinkStatus
+ * @property {'sim' | 'serial' | 'replay'} kind
+ * @property {boolean} connected
+ * @property {number} telemetry_hz
+ * @property {number} scan_hz
+ * @property {number} dropped_frames
+ * @property {string | null} last_error
+ */
+
+/**
+ * @typedef {object} SlamStatus
+ * @property {SlamMode} mode
+ * @property {number} n_eff
+ * @property {number} particles
+ * @property {number} scans
+ * @property {number} scans_dropped
+ * @property {number} update_ms
+ * @property {boolean} global
+ */
+
+/** @typedef {'full' | 'mapping-only' | 'localization-only' | 'action-only'} SlamMode */
+
+/**
+ * Tagged by `state`; every state but idle carries `goal`.
+ * @typedef {object} Navigation
+ * @property {'idle' | 'following' | 'reached' | 'failed' | 'blocked' | 'cancelled'} state
+ * @property {Pose} [goal]
+ * @property {number} [remaining_m] following
+ * @property {number} [error_m] reached
+ * @property {string} [code] failed
+ * @property {string} [reason] failed, blocked
+ * @property {'user' | 'teleop' | 'estop'} [by] cancelled
+ */
+
+/**
+ * `{available: false}` on a server without exploration; the rest when it has it.
+ * @typedef {object} ExplorationStatus
+ * @property {boolean} available
+ * @property {boolean} [active] an exploration is running
+ * @property {string | null} [state] INITIALIZING, EXPLORING_MAP, RETURNING_HOME, COMPLETED_EXPLORATION, FAILED_EXPLORATION; null before the first start
+ * @property {number | null} [status_code] in progress 0, complete 1, failed 2
+ * @property {string | null} [reason] why the last transition happened
+ * @property {Array<{time_s: number, from: string, to: string, reason: string}>} [transitions]
+ * @property {number} [frontiers] reachable frontiers at the last detection
+ * @property {Pose[]} [blacklist] frontier goals given up on
+ * @property {Pose | null} [home]
+ * @property {number} [elapsed_s] robot time since the start
+ * @property {{mean: number, max: number} | null} [frontier_ms] frontier detection time per update
+ */
+
+/**
+ * A frontier for the overlay.
+ * @typedef {{x: number, y: number, size_m: number, path_distance_m: number}} Frontier
+ */
+
+/**
+ * @typedef {object} Status
+ * @property {number} time_s
+ * @property {LinkStatus} link
+ * @property {SlamStatus} slam
+ * @property {Pose} pose
+ * @property {Pose | null} truth
+ * @property {Navigation} navigation
+ * @property {ExplorationStatus} exploration
+ * @property {boolean} estop
+ * @property {boolean} teleop
+ * @property {number} control_hz
+ * @property {number | null} contacts
+ */
+
+/**
+ * One sample of the firmware's wheel-speed loop.
+ * @typedef {object} TelemetrySample
+ * @property {number} seq
+ * @property {number} t robot time, s
+ * @property {[number, number]} cmd body velocity command [vx m/s, wz rad/s]
+ * @property {[number, number]} measured body velocity [vx m/s, wz rad/s]
+ * @property {[number, number]} wheel_target rad/s [left, right]
+ * @property {[number, number]} wheel_measured rad/s [left, right]
+ * @property {[number, number]} pwm duty
+ */
+
+/** The settings of GET /api/pid: nested objects of numbers, strings and booleans. @typedef {{[key: string]: any}} PidSettings */
+
+/**
+ * @typedef {{type: 'pose', pose: {pose: Pose, odometry: Pose, truth: Pose | null, time_us: number, published_us: number}}
+ *   | {type: 'status', status: Status}
+ *   | {type: 'path', path: Pose[]}
+ *   | {type: 'telemetry', samples: TelemetrySample[]}
+ *   | {type: 'pid', pid: PidSettings}
+ *   | {type: 'frontiers', frontiers: Frontier[]}
+ *   | {type: 'error', error: {code: string, message: string}}} TextMessage
+ */
+
+export {};
