@@ -116,7 +116,7 @@ fn next_map_frame(ws: &mut WsClient, limit: Duration) -> Vec<u8> {
 // Status and navigation
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn status_reports_a_finite_pose_a_connected_link_full_slam_and_no_exploration() {
+async fn status_reports_a_finite_pose_a_connected_link_full_slam_and_idle_exploration() {
     let server = Server::start();
     let s = server
         .wait_for("the link to connect", secs(10.0), |s| {
@@ -130,7 +130,8 @@ async fn status_reports_a_finite_pose_a_connected_link_full_slam_and_no_explorat
         "pose near the start: {s}"
     );
     assert_eq!(s["slam"]["mode"], "full", "{s}");
-    assert_eq!(s["exploration"]["available"], false, "{s}");
+    assert_eq!(s["exploration"]["available"], true, "{s}");
+    assert_eq!(s["exploration"]["active"], false, "{s}");
     assert_eq!(s["navigation"]["state"], "idle", "{s}");
     assert_eq!(s["estop"], false, "{s}");
 }
@@ -849,15 +850,53 @@ async fn localization_takes_a_pose_or_global_and_refuses_half_a_pose() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn exploration_is_not_available() {
+async fn exploration_starts_streams_frontiers_refuses_a_second_start_and_stops() {
     let server = Server::start();
-    for path in ["/api/exploration/start", "/api/exploration/stop"] {
-        let r = server.post_empty(path).await;
-        assert_eq!(r.status, 501, "{path}: {}", r.text());
-        assert_eq!(r.error_code(), "not_available");
+    server.ready().await;
+    let mut ws = server.ws();
+    ws.send_text(r#"{"subscribe":["frontiers"]}"#);
+    let r = server.post_empty("/api/exploration/start").await;
+    assert_eq!(r.status, 200, "{}", r.text());
+    let r = server.post_empty("/api/exploration/start").await;
+    assert_eq!(r.status, 409, "{}", r.text());
+    assert_eq!(r.error_code(), "already_exploring");
+    let s = server
+        .wait_for("exploring, driving to a frontier", secs(10.0), |s| {
+            s["exploration"]["state"] == "EXPLORING_MAP" && s["navigation"]["state"] == "following"
+        })
+        .await;
+    let e = &s["exploration"];
+    assert_eq!(
+        (e["active"].clone(), e["state_code"].clone()),
+        (json!(true), json!(1)),
+        "{s}"
+    );
+    assert_eq!(e["transitions"][0]["to"], "EXPLORING_MAP", "{s}");
+    assert!(e["frontier_ms"]["mean"].as_f64().is_some(), "{s}");
+    // The frontiers for the overlay.
+    let deadline = Instant::now() + secs(5.0);
+    let mut frontiers = None;
+    while frontiers.is_none() && Instant::now() < deadline {
+        if let Some(WsMsg::Text(v)) = ws.next(secs(0.5)) {
+            if v["type"] == "frontiers" && v["frontiers"].as_array().is_some_and(|f| !f.is_empty())
+            {
+                frontiers = Some(v);
+            }
+        }
     }
+    let frontiers = frontiers.expect("a frontiers message");
+    assert!(
+        frontiers["frontiers"][0]["size_m"]
+            .as_f64()
+            .is_some_and(|m| m > 0.0),
+        "{frontiers}"
+    );
+    // Stopping ends it and the robot.
+    let r = server.post_empty("/api/exploration/stop").await;
+    assert_eq!(r.status, 200, "{}", r.text());
     let s = server.status().await;
-    assert_eq!(s["exploration"]["available"], false, "{s}");
+    assert_eq!(s["exploration"]["active"], false, "{s}");
+    assert_eq!(s["navigation"]["state"], "cancelled", "{s}");
 }
 
 // ---------------------------------------------------------------------------------------------

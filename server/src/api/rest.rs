@@ -65,13 +65,16 @@ pub async fn cancel_goal(State(s): Shared) -> Result<Json<Value>, ApiError> {
     Ok(ok())
 }
 
-/// `POST /api/exploration/start|stop`: not until the exploration state machine exists.
-pub async fn exploration() -> ApiError {
-    ApiError::new(
-        StatusCode::NOT_IMPLEMENTED,
-        "not_available",
-        "exploration is not available in this version",
-    )
+/// `POST /api/exploration/start`: frontier exploration from here, then home.
+pub async fn exploration_start(State(s): Shared) -> Result<Json<Value>, ApiError> {
+    s.runtime.request(Request::ExplorationStart).await?;
+    Ok(ok())
+}
+
+/// `POST /api/exploration/stop`.
+pub async fn exploration_stop(State(s): Shared) -> Result<Json<Value>, ApiError> {
+    s.runtime.request(Request::ExplorationStop).await?;
+    Ok(ok())
 }
 
 #[derive(Deserialize)]

@@ -18,7 +18,7 @@ use tokio::time::{interval, MissedTickBehavior};
 const MAP_PERIOD: Duration = Duration::from_millis(250);
 
 /// Streams a client can ask for; all by default.
-const STREAMS: [&str; 8] = [
+const STREAMS: [&str; 9] = [
     "status",
     "pose",
     "map",
@@ -27,6 +27,7 @@ const STREAMS: [&str; 8] = [
     "path",
     "telemetry",
     "pid",
+    "frontiers",
 ];
 
 #[derive(Deserialize)]
@@ -132,6 +133,12 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
                         if wanted.contains("telemetry") {
                             ok &= send_json(&mut socket, json!({"type": "telemetry", "samples": new})).await;
                         }
+                    }
+                }
+                if s.frontiers.has_changed().unwrap_or(false) {
+                    let frontiers = s.frontiers.borrow_and_update().clone();
+                    if wanted.contains("frontiers") {
+                        ok &= send_json(&mut socket, json!({"type": "frontiers", "frontiers": *frontiers})).await;
                     }
                 }
                 if pid.has_changed().unwrap_or(false) {

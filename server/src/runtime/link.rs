@@ -51,4 +51,8 @@ pub trait Link: Send {
     fn contacts(&self) -> Option<u64> {
         None
     }
+    /// How far the robot really drove, where the link can know (a simulator), m.
+    fn truth_distance_m(&self) -> Option<f64> {
+        None
+    }
 }

@@ -13,6 +13,7 @@ use mbot_firmware::control::{ControllerConfig, PidGains};
 use mbot_firmware::protocol::{ControlMode, Gains, Message, MotorPwm, Twist2D};
 use navigation::{Goal, NavConfig, Navigator};
 use robot_core::control::{BodyCommand, MotionControllerConfig};
+use robot_core::exploration::{Explorer, ExplorerCommand, ExplorerConfig, NavFeedback};
 use robot_core::geometry::{Point2, Pose2};
 use robot_core::grid::OccupancyGrid;
 use robot_core::scan::{pose_at, StampedPose};
@@ -51,6 +52,10 @@ pub struct RuntimeConfig {
     pub teleop_max_speed_mps: f64,
     /// The fastest teleop may turn, rad/s.
     pub teleop_max_turn_radps: f64,
+    /// Frontier exploration.
+    pub exploration: ExplorerConfig,
+    /// Frontiers are looked for at most this often while exploring (robot time), s.
+    pub frontier_period_s: f64,
 }
 
 impl Default for RuntimeConfig {
@@ -72,6 +77,15 @@ impl Default for RuntimeConfig {
             teleop_timeout_s: 0.5,
             teleop_max_speed_mps: 0.8,
             teleop_max_turn_radps: 4.0,
+            exploration: ExplorerConfig {
+                // Reachable as navigation plans: with its margin.
+                frontiers: robot_core::exploration::FrontierConfig {
+                    robot_radius_m: 0.13,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+            frontier_period_s: 0.5,
         }
     }
 }
@@ -215,6 +229,10 @@ pub enum Request {
     Goal(Goal, Reply<Vec<PoseDto>>),
     /// Cancel the goal.
     CancelGoal(Reply<()>),
+    /// Start frontier exploration from the current pose.
+    ExplorationStart(Reply<()>),
+    /// Stop exploring (and driving).
+    ExplorationStop(Reply<()>),
     /// Drive directly (vx m/s, wz rad/s), for the teleop timeout.
     Teleop(f64, f64, Reply<()>),
     /// Engage (true) or release the emergency stop; replies with the robot time it was sent.
@@ -310,6 +328,11 @@ impl Runtime {
             telemetry: std::collections::VecDeque::new(),
             telemetry_seq: 0,
             nav_driving: false,
+            explorer: None,
+            exploring: false,
+            explore_goal_failed: false,
+            explore_seen: (u64::MAX, u64::MAX, i64::MIN),
+            home: None,
             control_steps: 0,
             rate_mark: (Instant::now(), 0, 0.0),
             last_status: Instant::now(),
@@ -385,6 +408,16 @@ struct RobotLoop {
     telemetry_seq: u64,
     /// Whether navigation sent motion last step, so its end sends a stop.
     nav_driving: bool,
+    /// The exploration, running or finished.
+    explorer: Option<Explorer>,
+    /// Whether the explorer runs (it stays for its status after a stop).
+    exploring: bool,
+    /// The explorer's last goal could not even be planned.
+    explore_goal_failed: bool,
+    /// Map version the explorer last saw, and when (robot time, µs).
+    explore_seen: (u64, u64, i64),
+    /// The first SLAM pose: exploration's home.
+    home: Option<Pose2>,
     control_steps: u64,
     rate_mark: (Instant, u64, f64),
     last_status: Instant,
@@ -465,6 +498,7 @@ impl RobotLoop {
                     let planned = self.nav.set_goal(goal, pose);
                     if planned.is_ok() {
                         self.teleop = None;
+                        self.exploring = false;
                     }
                     planned
                         .map(|()| self.nav.path().iter().map(|p| PoseDto::from(*p)).collect())
@@ -488,6 +522,40 @@ impl RobotLoop {
                 self.publish_path();
                 let _ = reply.send(Ok(()));
             }
+            Request::ExplorationStart(reply) => {
+                let result = if self.estop {
+                    Err(RuntimeError::new(
+                        ErrorKind::Conflict,
+                        "estop_engaged",
+                        "release the emergency stop first",
+                    ))
+                } else if self.exploring {
+                    Err(RuntimeError::new(
+                        ErrorKind::Conflict,
+                        "already_exploring",
+                        "exploration is already running",
+                    ))
+                } else {
+                    self.teleop = None;
+                    self.nav.cancel("exploration");
+                    let home = self.home.unwrap_or(self.start);
+                    self.explorer = Some(Explorer::new(self.config.exploration.clone(), home));
+                    self.exploring = true;
+                    self.explore_goal_failed = false;
+                    self.explore_seen = (u64::MAX, u64::MAX, i64::MIN);
+                    Ok(())
+                };
+                let _ = reply.send(result);
+            }
+            Request::ExplorationStop(reply) => {
+                if self.exploring {
+                    self.exploring = false;
+                    self.nav.cancel("exploration stopped");
+                    self.send_body(BodyCommand::ZERO);
+                    self.publish_path();
+                }
+                let _ = reply.send(Ok(()));
+            }
             Request::Teleop(vx, wz, reply) => {
                 let c = &self.config;
                 let result = if self.estop {
@@ -507,6 +575,7 @@ impl RobotLoop {
                     ))
                 } else {
                     self.nav.cancel("teleop");
+                    self.exploring = false;
                     self.publish_path();
                     self.teleop = Some((
                         BodyCommand {
@@ -524,6 +593,7 @@ impl RobotLoop {
                 if engage {
                     self.estop = true;
                     self.teleop = None;
+                    self.exploring = false;
                     self.nav.cancel("estop");
                     self.publish_path();
                     self.stop_motors();
@@ -731,6 +801,7 @@ impl RobotLoop {
     }
 
     fn slam_result(&mut self, result: SlamResult) {
+        self.home.get_or_insert(result.estimate.pose);
         if let Some(odom) = pose_at(&self.odometry, result.estimate.time_us) {
             self.anchor = Some((result.estimate.pose, odom));
         }
@@ -788,6 +859,9 @@ impl RobotLoop {
         } else if let Some((cmd, _)) = self.teleop {
             self.send_body(cmd);
         } else {
+            if self.exploring {
+                self.explore(now_us, pose);
+            }
             let cmd = self.nav.step(pose, dt_s);
             // While navigation drives, and once more when it stops (reached, failed, blocked).
             if self.nav.active() || self.nav_driving {
@@ -809,6 +883,96 @@ impl RobotLoop {
         self.publishers
             .telemetry
             .send_replace(Arc::new(self.telemetry.iter().copied().collect()));
+    }
+
+    /// One exploration step: the explorer decides, the navigator plans and drives.
+    fn explore(&mut self, now_us: i64, pose: Pose2) {
+        let (Some(explorer), Some(map)) = (self.explorer.as_mut(), self.latest_map.clone()) else {
+            return;
+        };
+        let period_us = (self.config.frontier_period_s * 1e6) as i64;
+        let (epoch, version, at) = self.explore_seen;
+        let map_changed =
+            (map.epoch, map.version) != (epoch, version) && now_us.saturating_sub(at) >= period_us;
+        if map_changed {
+            self.explore_seen = (map.epoch, map.version, now_us);
+        }
+        let feedback = if std::mem::take(&mut self.explore_goal_failed) {
+            NavFeedback::Failed
+        } else {
+            match self.nav.status() {
+                state::NavStatus::Following { .. } => NavFeedback::Following,
+                state::NavStatus::Reached { .. } => NavFeedback::Reached,
+                state::NavStatus::Failed { .. } | state::NavStatus::Blocked { .. } => {
+                    NavFeedback::Failed
+                }
+                state::NavStatus::Idle | state::NavStatus::Cancelled { .. } => NavFeedback::Idle,
+            }
+        };
+        let command = explorer.update(now_us as f64 * 1e-6, pose, &map.grid, map_changed, feedback);
+        let frontiers = explorer
+            .frontiers()
+            .iter()
+            .map(|f| state::FrontierDto {
+                x: f.centroid.x,
+                y: f.centroid.y,
+                size_m: f.size_m,
+                path_distance_m: f.path_distance_m,
+            })
+            .collect();
+        if map_changed || !matches!(command, ExplorerCommand::Continue) {
+            self.publishers.frontiers.send_replace(Arc::new(frontiers));
+        }
+        match command {
+            ExplorerCommand::Continue => {}
+            ExplorerCommand::GoTo(position, theta) => {
+                if self.nav.set_goal(Goal { position, theta }, pose).is_err() {
+                    self.explore_goal_failed = true;
+                }
+                self.publish_path();
+            }
+            ExplorerCommand::Stop => {
+                self.exploring = false;
+                self.nav.cancel("exploration finished");
+                self.send_body(BodyCommand::ZERO);
+            }
+        }
+    }
+
+    fn exploration_status(&self) -> state::ExplorationStatus {
+        let now_s = self.link.now_us() as f64 * 1e-6;
+        let Some(e) = &self.explorer else {
+            return state::ExplorationStatus {
+                available: true,
+                ..Default::default()
+            };
+        };
+        let ms = e.detection_ms();
+        state::ExplorationStatus {
+            available: true,
+            active: self.exploring,
+            state: Some(e.state()),
+            state_code: Some(e.state().code()),
+            status_code: Some(e.state().status_code()),
+            reason: e.transitions().last().map(|t| t.reason.clone()),
+            transitions: e.transitions().to_vec(),
+            frontiers: e.frontiers().len(),
+            blacklist: e
+                .blacklist()
+                .iter()
+                .map(|p| PoseDto {
+                    x: p.x,
+                    y: p.y,
+                    theta: 0.0,
+                })
+                .collect(),
+            home: Some(e.home().into()),
+            elapsed_s: e.elapsed_s(now_s),
+            frontier_ms: (!ms.is_empty()).then(|| state::TimingDto {
+                mean: ms.iter().sum::<f64>() / ms.len() as f64,
+                max: ms.iter().copied().fold(0.0, f64::max),
+            }),
+        }
     }
 
     fn publish_path(&mut self) {
@@ -838,11 +1002,12 @@ impl RobotLoop {
             pose: self.pose().into(),
             truth: self.truth.last().map(|t| t.pose.into()),
             navigation: self.nav.status().clone(),
-            exploration: state::ExplorationStatus { available: false },
+            exploration: self.exploration_status(),
             estop: self.estop,
             teleop: self.teleop.is_some(),
             control_hz,
             contacts: self.link.contacts(),
+            truth_distance_m: self.link.truth_distance_m(),
         };
         self.publishers.status.send_replace(status);
     }

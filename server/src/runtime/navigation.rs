@@ -4,7 +4,7 @@
 use super::state::{MapSnapshot, NavStatus, PoseDto};
 use robot_core::control::{BodyCommand, FollowStatus, MotionController, MotionControllerConfig};
 use robot_core::geometry::{distance_to_segment, Point2, Pose2};
-use robot_core::planning::{Planner, PlannerConfig};
+use robot_core::planning::{PlanError, Planner, PlannerConfig};
 use serde::{Deserialize, Serialize};
 
 /// Navigation settings.
@@ -19,15 +19,28 @@ pub struct NavConfig {
     pub planner_refresh_s: f64,
 }
 
+/// The MBot's own radius: the planner's fallback when the robot is already inside the margin.
+const BODY_RADIUS_M: f64 = 0.1;
+
 impl Default for NavConfig {
     fn default() -> Self {
+        let mut motion = MotionControllerConfig::default();
+        // In a maze the path turns at every wall: a short lookahead and a stop at any real turn
+        // keep the robot on the planned corridor (Table IV's 1 m is for the open square).
+        motion.pure_pursuit.lookahead_m = 0.3;
+        motion.pure_pursuit.approach.corner_angle_rad = 0.26;
+        motion.pid.approach.corner_angle_rad = 0.26;
         NavConfig {
             planner: PlannerConfig {
+                // The MBot's 0.1 m radius plus a margin for SLAM's error and the follower's:
+                // obstacle cells are judged by their centres, up to half a cell inside a wall.
+                robot_radius_m: 0.13,
+                min_clearance_m: 0.14,
                 // Straight runs between turns: the follower stops at every sharp vertex.
                 simplify_path: true,
                 ..PlannerConfig::default()
             },
-            motion: MotionControllerConfig::default(),
+            motion,
             planner_refresh_s: 0.5,
         }
     }
@@ -65,6 +78,8 @@ impl Goal {
 pub struct Navigator {
     config: NavConfig,
     planner: Option<Planner>,
+    /// The map the planner was built on, for the body-radius fallback.
+    planned_map: Option<std::sync::Arc<MapSnapshot>>,
     planned_version: Option<(u64, u64)>,
     planner_built_us: Option<i64>,
     controller: MotionController,
@@ -81,6 +96,7 @@ impl Navigator {
             controller: MotionController::new(&config.motion),
             config,
             planner: None,
+            planned_map: None,
             planned_version: None,
             planner_built_us: None,
             goal: None,
@@ -125,7 +141,7 @@ impl Navigator {
 
     /// Rebuilds the planner from `map` when it changed and the refresh period has passed;
     /// while following, re-plans if the new map blocks the rest of the path.
-    pub fn refresh_map(&mut self, map: &MapSnapshot, now_us: i64, pose: Pose2) {
+    pub fn refresh_map(&mut self, map: &std::sync::Arc<MapSnapshot>, now_us: i64, pose: Pose2) {
         let key = (map.epoch, map.version);
         if self.planned_version == Some(key) {
             return;
@@ -141,6 +157,7 @@ impl Navigator {
             Ok(p) => self.planner = Some(p),
             Err(_) => return,
         }
+        self.planned_map = Some(std::sync::Arc::clone(map));
         self.planned_version = Some(key);
         self.planner_built_us = Some(now_us);
         if let (true, Some(goal)) = (self.active(), self.goal) {
@@ -203,12 +220,18 @@ impl Navigator {
             code: "no_map",
             message: "there is no map to plan on yet".into(),
         })?;
-        let path = planner
-            .plan(pose.position(), goal.position)
-            .map_err(|e| NavError {
-                code: e.code(),
-                message: e.to_string(),
-            })?;
+        let path = match planner.plan(pose.position(), goal.position) {
+            // Inside the margin (SLAM put the robot a little close to a wall): get out with the
+            // body's own radius.
+            Err(PlanError::StartInCollision) => {
+                self.plan_with_body_radius(pose.position(), goal.position)
+            }
+            other => other,
+        }
+        .map_err(|e| NavError {
+            code: e.code(),
+            message: e.to_string(),
+        })?;
         let mut poses: Vec<Pose2> = Vec::with_capacity(path.waypoints.len());
         for (i, p) in path.waypoints.iter().enumerate() {
             let heading = match (
@@ -234,6 +257,25 @@ impl Navigator {
         self.path = poses;
         self.path_changed = true;
         Ok(())
+    }
+
+    fn plan_with_body_radius(
+        &self,
+        start: Point2,
+        goal: Point2,
+    ) -> Result<robot_core::planning::Path, PlanError> {
+        let map = self
+            .planned_map
+            .as_ref()
+            .ok_or(PlanError::StartInCollision)?;
+        let config = PlannerConfig {
+            robot_radius_m: BODY_RADIUS_M,
+            min_clearance_m: BODY_RADIUS_M * 1.05,
+            ..self.config.planner.clone()
+        };
+        Planner::new(&map.grid, config)
+            .map_err(|_| PlanError::StartInCollision)?
+            .plan(start, goal)
     }
 
     fn fail(&mut self, goal: Goal, e: NavError) {

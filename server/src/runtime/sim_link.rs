@@ -22,6 +22,8 @@ struct Shared {
     scans: AtomicU64,
     stop: AtomicBool,
     contacts: AtomicU64,
+    /// f64 bits of the distance driven.
+    distance_m: AtomicU64,
 }
 
 struct RateMark {
@@ -59,6 +61,7 @@ impl SimLink {
             scans: AtomicU64::new(0),
             stop: AtomicBool::new(false),
             contacts: AtomicU64::new(0),
+            distance_m: AtomicU64::new(0),
         });
         let start = world.start;
         let sim = Simulator::new(config, firmware, world.world, world.start);
@@ -127,6 +130,9 @@ fn run(
         shared.now_us.store(sim.time_us(), Ordering::Relaxed);
         shared.ticks.store(ticks, Ordering::Relaxed);
         shared.contacts.store(sim.contacts(), Ordering::Relaxed);
+        shared
+            .distance_m
+            .store(sim.distance_m().to_bits(), Ordering::Relaxed);
         // Pace to wall time; if the machine falls behind, carry on without sleeping.
         let due = Duration::from_secs_f64(ticks as f64 * period_s);
         if let Some(wait) = due.checked_sub(started.elapsed()) {
@@ -177,6 +183,12 @@ impl Link for SimLink {
 
     fn contacts(&self) -> Option<u64> {
         Some(self.shared.contacts.load(Ordering::Relaxed))
+    }
+
+    fn truth_distance_m(&self) -> Option<f64> {
+        Some(f64::from_bits(
+            self.shared.distance_m.load(Ordering::Relaxed),
+        ))
     }
 
     fn events(&mut self) -> Option<Receiver<LinkEvent>> {

@@ -3,6 +3,7 @@
 //! robot.
 
 use super::link::LinkHealth;
+use robot_core::exploration::{ExplorationState, Transition};
 use robot_core::geometry::Pose2;
 use robot_core::grid::OccupancyGrid;
 use serde::Serialize;
@@ -174,13 +175,60 @@ pub struct Status {
     pub control_hz: f64,
     /// Contacts the simulated robot made with walls.
     pub contacts: Option<u64>,
+    /// How far the simulated robot really drove, m.
+    pub truth_distance_m: Option<f64>,
 }
 
 /// Exploration's part of the status.
 #[derive(Debug, Clone, Serialize, PartialEq, Default)]
 pub struct ExplorationStatus {
-    /// Whether exploration can be started.
+    /// Whether exploration can be started (always, now).
     pub available: bool,
+    /// Whether an exploration is running.
+    pub active: bool,
+    /// `INITIALIZING`, `EXPLORING_MAP`, `RETURNING_HOME`, `COMPLETED_EXPLORATION` or
+    /// `FAILED_EXPLORATION`; `null` before the first start.
+    pub state: Option<ExplorationState>,
+    /// The LCM `exploration_status_t` codes of the state and the status.
+    pub state_code: Option<i8>,
+    /// In progress 0, complete 1, failed 2.
+    pub status_code: Option<i8>,
+    /// Why the last transition happened.
+    pub reason: Option<String>,
+    /// Every transition so far.
+    pub transitions: Vec<Transition>,
+    /// Reachable frontiers at the last detection.
+    pub frontiers: usize,
+    /// Frontier goals given up on.
+    pub blacklist: Vec<PoseDto>,
+    /// Where it started and returns to.
+    pub home: Option<PoseDto>,
+    /// Robot time since the start, s.
+    pub elapsed_s: f64,
+    /// Frontier detection time per update, ms.
+    pub frontier_ms: Option<TimingDto>,
+}
+
+/// Mean and maximum of a timing, ms.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
+pub struct TimingDto {
+    /// Mean.
+    pub mean: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+/// A frontier for the overlay.
+#[derive(Debug, Clone, Copy, Serialize, PartialEq, Default)]
+pub struct FrontierDto {
+    /// Centroid, m.
+    pub x: f64,
+    /// Centroid, m.
+    pub y: f64,
+    /// Length, m.
+    pub size_m: f64,
+    /// Driven distance from the robot, m.
+    pub path_distance_m: f64,
 }
 
 /// The senders of every stream (the runtime's side).
@@ -192,6 +240,7 @@ pub struct Publishers {
     pub scan: watch::Sender<Arc<ScanUpdate>>,
     pub path: watch::Sender<Arc<Vec<PoseDto>>>,
     pub telemetry: watch::Sender<Arc<Vec<TelemetrySample>>>,
+    pub frontiers: watch::Sender<Arc<Vec<FrontierDto>>>,
 }
 
 /// The receivers (the API's side); cheap to clone.
@@ -204,6 +253,7 @@ pub struct Streams {
     pub scan: watch::Receiver<Arc<ScanUpdate>>,
     pub path: watch::Receiver<Arc<Vec<PoseDto>>>,
     pub telemetry: watch::Receiver<Arc<Vec<TelemetrySample>>>,
+    pub frontiers: watch::Receiver<Arc<Vec<FrontierDto>>>,
 }
 
 /// A connected pair of publishers and streams, starting from `map`.
@@ -215,6 +265,7 @@ pub fn channels(map: MapSnapshot) -> (Publishers, Streams) {
     let (scan, scan_rx) = watch::channel(Arc::new(ScanUpdate::default()));
     let (path, path_rx) = watch::channel(Arc::new(Vec::new()));
     let (telemetry, telemetry_rx) = watch::channel(Arc::new(Vec::new()));
+    let (frontiers, frontiers_rx) = watch::channel(Arc::new(Vec::new()));
     (
         Publishers {
             status,
@@ -224,6 +275,7 @@ pub fn channels(map: MapSnapshot) -> (Publishers, Streams) {
             scan,
             path,
             telemetry,
+            frontiers,
         },
         Streams {
             status: status_rx,
@@ -233,6 +285,7 @@ pub fn channels(map: MapSnapshot) -> (Publishers, Streams) {
             scan: scan_rx,
             path: path_rx,
             telemetry: telemetry_rx,
+            frontiers: frontiers_rx,
         },
     )
 }
