@@ -64,8 +64,10 @@ describe('driving and tuning', () => {
     assert.equal((await status(server.url)).teleop, true);
     await waitForText(page, '#drive-cmd', /0\.15 m\/s/);
     await screenshot(page, '10-driving');
-    // Space stops, even with W still held down.
-    const [stop] = await Promise.all([page.waitForRequest(isTeleop), page.keyboard.press('Space')]);
+    // Space stops, even with W still held down. (A keep-alive of W may still be in flight when
+    // Space goes down: wait for the stop itself.)
+    const isStop = (/** @type {import('playwright-core').Request} */ r) => isTeleop(r) && r.postDataJSON()?.vx === 0;
+    const [stop] = await Promise.all([page.waitForRequest(isStop), page.keyboard.press('Space')]);
     assert.deepEqual(stop.postDataJSON(), { vx: 0, wz: 0 });
     await waitForText(page, '#drive-cmd', /none/);
     const stopped = await standsStill();
