@@ -2,6 +2,7 @@
 
 pub mod astar_test;
 pub mod calibrate;
+pub mod explore;
 pub mod movingai;
 pub mod odometry_test;
 pub mod pf_bench;

@@ -1,0 +1,179 @@
+//! `botlab explore [WORLD]`: a whole frontier exploration, headless, on the simulated robot —
+//! the same runtime `serve` runs, without the server — and how it went: final state, coverage
+//! of the world's reachable free space, simulated time, distance driven, return error and
+//! frontier detection time.
+
+use crate::config::RobotConfig;
+use crate::files::read_world;
+use crate::runtime::sim_link::SimLink;
+use crate::runtime::{Request, Runtime};
+use anyhow::{ensure, Context, Result};
+use robot_core::exploration::ExplorationState;
+use robot_core::grid::{is_free, is_occupied, OccupancyGrid};
+use robot_core::sim::World;
+use serde::Serialize;
+use std::collections::VecDeque;
+use std::time::Duration;
+
+#[derive(Serialize)]
+struct Report {
+    world: String,
+    seed: u64,
+    state: String,
+    coverage: f64,
+    sim_s: f64,
+    path_m: f64,
+    return_error_m: f64,
+    contacts: u64,
+    frontier_ms: Option<crate::runtime::state::TimingDto>,
+    reason: Option<String>,
+}
+
+/// Share of the world's free cells reachable from `start` (farther than a cell from any wall,
+/// so wall thickness in the map does not count against it) that the map knows as free.
+fn coverage(
+    world: &World,
+    start: robot_core::geometry::Point2,
+    map: &OccupancyGrid,
+) -> Result<f64> {
+    let res = map.resolution_m();
+    let truth = world.rasterize(res)?;
+    let (w, h) = (truth.width() as i64, truth.height() as i64);
+    let near_wall = |x: i64, y: i64| {
+        (-1..=1).any(|dy| {
+            (-1..=1).any(|dx| {
+                truth
+                    .get(robot_core::grid::Cell::new(x + dx, y + dy))
+                    .is_some_and(is_occupied)
+            })
+        })
+    };
+    let start = truth.cell_of(start);
+    let mut seen = vec![false; truth.cells().len()];
+    let mut queue = VecDeque::from([start]);
+    let (mut reachable, mut known) = (0usize, 0usize);
+    while let Some(c) = queue.pop_front() {
+        let Some(i) = truth.index(c) else { continue };
+        if seen[i] || truth.get(c).is_some_and(is_occupied) {
+            continue;
+        }
+        seen[i] = true;
+        if !near_wall(c.x, c.y) {
+            reachable += 1;
+            let p = truth.cell_center(c);
+            if map.get(map.cell_of(p)).is_some_and(is_free) {
+                known += 1;
+            }
+        }
+        for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+            let n = robot_core::grid::Cell::new(c.x + dx, c.y + dy);
+            if n.x >= 0 && n.y >= 0 && n.x < w && n.y < h {
+                queue.push_back(n);
+            }
+        }
+    }
+    ensure!(
+        reachable > 0,
+        "the world has no free space around its start"
+    );
+    Ok(known as f64 / reachable as f64)
+}
+
+/// Runs one exploration; `Ok(false)` unless it completed.
+pub fn run(world_spec: &str, seed: u64, speed: f64, time_limit_s: f64, json: bool) -> Result<bool> {
+    ensure!(
+        speed.is_finite() && (0.1..=100.0).contains(&speed),
+        "--speed must be between 0.1 and 100"
+    );
+    let world = read_world(world_spec)?;
+    let mut config = RobotConfig::default();
+    config.sim.seed = seed;
+    config.firmware.calibration = config.sim.calibrated_firmware().calibration;
+    let start = world.start;
+    let world_copy = world.world.clone();
+    let link = SimLink::start(world, config.sim, config.firmware, speed);
+    let runtime = Runtime::start(Box::new(link), config.runtime.clone(), &config.firmware)?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let status = rt.block_on(async {
+        // SLAM's first scans, then go.
+        tokio::time::sleep(Duration::from_secs_f64(1.0 / speed)).await;
+        runtime
+            .request(Request::ExplorationStart)
+            .await
+            .map_err(|e| anyhow::anyhow!(e.message))?;
+        loop {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            let s = runtime.streams.status.borrow().clone();
+            let done = s.exploration.state.is_some_and(ExplorationState::is_final);
+            if done || s.time_s > time_limit_s {
+                runtime.shutdown().await;
+                return anyhow::Ok(s);
+            }
+        }
+    })?;
+    let map = runtime.streams.map.borrow().grid.clone();
+    let truth = status.truth.context("the simulator reports no truth")?;
+    let e = &status.exploration;
+    let report = Report {
+        world: world_spec.to_string(),
+        seed,
+        state: e.state.map_or("NONE".into(), |s| format!("{s:?}")),
+        coverage: coverage(&world_copy, start.position(), &map)?,
+        sim_s: e.elapsed_s,
+        path_m: status.truth_distance_m.unwrap_or(0.0),
+        return_error_m: (truth.x - start.x).hypot(truth.y - start.y),
+        contacts: status.contacts.unwrap_or(0),
+        frontier_ms: e.frontier_ms,
+        reason: e.reason.clone(),
+    };
+    let completed = e.state == Some(ExplorationState::CompletedExploration);
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{} (seed {}): {} after {:.1} s simulated, coverage {:.3}, driven {:.2} m, home within {:.3} m, {} contacts; frontier detection {}",
+            report.world,
+            seed,
+            report.state,
+            report.sim_s,
+            report.coverage,
+            report.path_m,
+            report.return_error_m,
+            report.contacts,
+            report.frontier_ms.map_or("—".into(), |t| format!("mean {:.2} ms, max {:.2} ms", t.mean, t.max)),
+        );
+        if let Some(r) = &report.reason {
+            println!("  last transition: {r}");
+        }
+    }
+    Ok(completed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use robot_core::sim::WorldFile;
+
+    #[test]
+    fn coverage_counts_the_known_share_of_the_reachable_free_space() {
+        let w = WorldFile::parse(
+            "start 1 1 0\nwall 0 0 2 0\nwall 2 0 2 2\nwall 2 2 0 2\nwall 0 2 0 0\n",
+        )
+        .expect("world");
+        let mut map = w.world.rasterize(0.05).expect("raster");
+        assert!(
+            (coverage(&w.world, w.start.position(), &map).expect("coverage") - 1.0).abs() < 1e-12
+        );
+        // Forget the left half: about half covered.
+        let width = map.width();
+        for (i, c) in map.cells_mut().iter_mut().enumerate() {
+            if i % width < width / 2 {
+                *c = 0;
+            }
+        }
+        let half = coverage(&w.world, w.start.position(), &map).expect("coverage");
+        assert!((0.4..0.6).contains(&half), "{half}");
+    }
+}
