@@ -173,6 +173,19 @@ impl ControllerConfig {
             && (0.0..=1.0).contains(&self.measured_speed_tau_s)
     }
 
+    /// The tunable part of these settings as the gains topic carries it.
+    pub fn to_gains(&self, cmd_timeout_ms: u32) -> Gains {
+        Gains {
+            utime: 0,
+            mode: self.mode,
+            angular: [self.angular.kp, self.angular.ki, self.angular.kd],
+            wheel: [self.wheel.kp, self.wheel.ki, self.wheel.kd],
+            accel_mps2: self.accel_mps2,
+            decel_mps2: self.decel_mps2,
+            cmd_timeout_ms,
+        }
+    }
+
     /// These settings with the gains of a gains message.
     pub fn with_gains(&self, g: &Gains) -> Self {
         ControllerConfig {

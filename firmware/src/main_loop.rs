@@ -179,16 +179,8 @@ impl Firmware {
 
     /// The gains in force, as the gains topic carries them.
     pub fn gains(&self) -> Gains {
-        let c = &self.config.controller;
-        Gains {
-            utime: 0,
-            mode: c.mode,
-            angular: [c.angular.kp, c.angular.ki, c.angular.kd],
-            wheel: [c.wheel.kp, c.wheel.ki, c.wheel.kd],
-            accel_mps2: c.accel_mps2,
-            decel_mps2: c.decel_mps2,
-            cmd_timeout_ms: (self.config.watchdog.cmd_timeout_us / 1000) as u32,
-        }
+        let cmd_timeout_ms = (self.config.watchdog.cmd_timeout_us / 1000) as u32;
+        self.config.controller.to_gains(cmd_timeout_ms)
     }
 
     fn calibration_msg(&self) -> CalibrationMsg {

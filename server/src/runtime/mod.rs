@@ -165,28 +165,25 @@ impl FirmwareGains {
         }
     }
 
-    fn to_message(self) -> Gains {
-        Gains {
-            utime: 0,
-            mode: self.mode,
-            angular: [self.angular.kp, self.angular.ki, self.angular.kd],
-            wheel: [self.wheel.kp, self.wheel.ki, self.wheel.kd],
-            accel_mps2: self.accel_mps2,
-            decel_mps2: self.decel_mps2,
-            cmd_timeout_ms: self.cmd_timeout_ms,
-        }
-    }
-
-    /// The bounds the firmware itself enforces, checked before sending.
-    pub fn validate(&self) -> Result<(), String> {
-        let c = ControllerConfig {
+    /// These gains over the firmware's other defaults, as its loop checks them.
+    fn controller(&self) -> ControllerConfig {
+        ControllerConfig {
             mode: self.mode,
             angular: self.angular,
             wheel: self.wheel,
             accel_mps2: self.accel_mps2,
             decel_mps2: self.decel_mps2,
             ..ControllerConfig::default()
-        };
+        }
+    }
+
+    fn to_message(self) -> Gains {
+        self.controller().to_gains(self.cmd_timeout_ms)
+    }
+
+    /// The bounds the firmware itself enforces, checked before sending.
+    pub fn validate(&self) -> Result<(), String> {
+        let c = self.controller();
         if !c.is_sane() {
             return Err("gains must be finite, 0…10, and the acceleration limits 0…100 m/s² (exclusive of 0)".into());
         }
@@ -730,22 +727,10 @@ impl RobotLoop {
             LinkEvent::Telemetry(Message::Gains(g)) => {
                 // The firmware's echo: what it really applied.
                 self.pid.send_modify(|s| {
-                    s.firmware = FirmwareGains {
-                        mode: g.mode,
-                        angular: PidGains {
-                            kp: g.angular[0],
-                            ki: g.angular[1],
-                            kd: g.angular[2],
-                        },
-                        wheel: PidGains {
-                            kp: g.wheel[0],
-                            ki: g.wheel[1],
-                            kd: g.wheel[2],
-                        },
-                        accel_mps2: g.accel_mps2,
-                        decel_mps2: g.decel_mps2,
-                        cmd_timeout_ms: g.cmd_timeout_ms,
-                    }
+                    s.firmware = FirmwareGains::of(
+                        &ControllerConfig::default().with_gains(&g),
+                        g.cmd_timeout_ms,
+                    )
                 });
             }
             LinkEvent::Telemetry(_) => {}

@@ -178,18 +178,7 @@ impl Navigator {
             return true;
         };
         // From the path segment nearest the robot onwards.
-        let nearest = self
-            .path
-            .windows(2)
-            .enumerate()
-            .map(|(i, w)| {
-                (
-                    i,
-                    distance_to_segment(pose.position(), w[0].position(), w[1].position()),
-                )
-            })
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map_or(0, |(i, _)| i);
+        let nearest = nearest_segment(&self.path, pose.position()).unwrap_or(0);
         self.path[nearest..]
             .windows(2)
             .skip(1)
@@ -334,13 +323,17 @@ fn path_length(path: &[Pose2]) -> f64 {
 
 /// Length of the path from the point nearest `p` to the end.
 fn remaining_from(path: &[Pose2], p: Point2) -> f64 {
-    let nearest = path
-        .windows(2)
-        .enumerate()
-        .map(|(i, w)| (i, distance_to_segment(p, w[0].position(), w[1].position())))
-        .min_by(|a, b| a.1.total_cmp(&b.1));
-    match nearest {
-        Some((i, _)) => p.distance_to(path[i + 1].position()) + path_length(&path[i + 1..]),
+    match nearest_segment(path, p) {
+        Some(i) => p.distance_to(path[i + 1].position()) + path_length(&path[i + 1..]),
         None => path.last().map_or(0.0, |l| p.distance_to(l.position())),
     }
+}
+
+/// Index of the path segment nearest `p`; `None` for a path of fewer than two poses.
+fn nearest_segment(path: &[Pose2], p: Point2) -> Option<usize> {
+    path.windows(2)
+        .enumerate()
+        .map(|(i, w)| (i, distance_to_segment(p, w[0].position(), w[1].position())))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i)
 }
