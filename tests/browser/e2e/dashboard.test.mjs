@@ -89,11 +89,20 @@ describe('the dashboard', () => {
       clearInterval(drive);
       await rest(server.url, 'POST', '/api/teleop', { vx: 0, wz: 0 });
     }
-    // The page holds the server's map: the same number of known cells, give or take the last deltas.
-    const text = await (await fetch(`${server.url}/api/map.map`)).text();
-    const serverKnown = text.split('\n').slice(1).join(' ').trim().split(/\s+/).filter((v) => v !== '0').length;
-    const pageKnown = await knownOnPage();
-    assert.ok(Math.abs(serverKnown - pageKnown) < 0.1 * serverKnown, `page ${pageKnown} vs server ${serverKnown} known cells`);
+    // The page holds the server's map: the same number of known cells, give or take the last
+    // deltas. SLAM may still be integrating the last scans, so compare until the two agree.
+    const deadline = Date.now() + 5000;
+    for (;;) {
+      const text = await (await fetch(`${server.url}/api/map.map`)).text();
+      const serverKnown = text.split('\n').slice(1).join(' ').trim().split(/\s+/).filter((v) => v !== '0').length;
+      const pageKnown = await knownOnPage();
+      const agree = Math.abs(serverKnown - pageKnown) < 0.1 * serverKnown;
+      if (agree || Date.now() > deadline) {
+        assert.ok(agree, `page ${pageKnown} vs server ${serverKnown} known cells`);
+        break;
+      }
+      await new Promise((r) => setTimeout(r, 200));
+    }
     await screenshot(page, '02-map-grown');
   });
 
