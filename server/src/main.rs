@@ -141,23 +141,7 @@ enum Command {
     },
     /// A whole frontier exploration on the simulated robot, headless: state, coverage, time,
     /// distance, return error.
-    Explore {
-        /// The world: `maze`, `convex` or a `.world` file.
-        #[arg(default_value = "maze")]
-        world: String,
-        /// Seed of the simulator's noise.
-        #[arg(long, default_value_t = 1)]
-        seed: u64,
-        /// Simulated time per wall second.
-        #[arg(long, default_value_t = 10.0)]
-        speed: f64,
-        /// Give up after this much simulated time, s.
-        #[arg(long, default_value_t = 600.0)]
-        time_limit: f64,
-        /// Print one JSON object instead of the line.
-        #[arg(long)]
-        json: bool,
-    },
+    Explore(cli::explore::ExploreCli),
     /// Many WebSocket clients on a `botlab serve` child: its CPU and memory, pose latency,
     /// map stream bytes against the course's bridge.
     WsBench {
@@ -353,13 +337,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let outcome = match args.command.unwrap_or(Command::Serve(ServeCli::default())) {
         Command::Serve(cli) => serve::run(cli.into()),
-        Command::Explore {
-            world,
-            seed,
-            speed,
-            time_limit,
-            json,
-        } => cli::explore::run(&world, seed, speed, time_limit, json),
+        Command::Explore(cli) => cli::explore::run(&cli),
         Command::WsBench {
             clients,
             seconds,

@@ -15,6 +15,8 @@ pub(super) struct Track {
     arc_m: Vec<f64>,
     /// Indices into `points`, ascending: the sharp corners, then the last point.
     stops: Vec<usize>,
+    /// How much the heading turns at each point, radians (0 at the ends).
+    turn_rad: Vec<f64>,
     /// The heading wanted at the goal: the last pose's, radians.
     final_heading_rad: f64,
 }
@@ -60,18 +62,25 @@ impl Track {
             }
             arc_m.push(total);
         }
-        let mut stops: Vec<usize> = (1..points.len().saturating_sub(1))
-            .filter(|&i| {
+        let turn_rad: Vec<f64> = (0..points.len())
+            .map(|i| {
+                if i == 0 || i + 1 >= points.len() {
+                    return 0.0;
+                }
                 let a = heading(points[i - 1], points[i]);
                 let b = heading(points[i], points[i + 1]);
-                wrap_angle(b - a).abs() > corner_angle_rad
+                wrap_angle(b - a).abs()
             })
+            .collect();
+        let mut stops: Vec<usize> = (0..points.len())
+            .filter(|&i| turn_rad[i] > corner_angle_rad)
             .collect();
         stops.push(points.len() - 1);
         Ok(Some(Track {
             points,
             arc_m,
             stops,
+            turn_rad,
             final_heading_rad: wrap_angle(last.theta),
         }))
     }
@@ -94,6 +103,24 @@ impl Track {
     /// The stops: indices of the sharp corners, then of the last point.
     pub(super) fn stops(&self) -> &[usize] {
         &self.stops
+    }
+
+    /// The arc length of the first point after `from_m` by which the path has turned more than
+    /// `max_turn_rad` in all (the end if it never does): a curve made of many small turns, none
+    /// of them a stop, still bends away from a straight line aimed past this point.
+    pub(super) fn turn_limit_m(&self, from_m: f64, max_turn_rad: f64) -> f64 {
+        let last = self.last_index();
+        let mut turned = 0.0;
+        for i in 1..last {
+            if self.arc_m[i] <= from_m {
+                continue;
+            }
+            turned += self.turn_rad[i];
+            if turned > max_turn_rad {
+                return self.arc_m[i];
+            }
+        }
+        self.arc_m[last]
     }
 
     /// The heading wanted at the goal, radians.

@@ -4,7 +4,8 @@
 //! Progress along the path only grows, and the projection is searched a lookahead ahead of it,
 //! so a path that comes back near itself (a closed square) is followed in order. The lookahead
 //! point may not pass a sharp corner until the robot is at it: with L = 1 m a 1 m square would
-//! otherwise be driven as a circle.
+//! otherwise be driven as a circle, nor past the point where many small turns add up to a sharp
+//! one (a path rounding a wall end).
 
 use super::path::Track;
 use super::{
@@ -140,7 +141,13 @@ impl PurePursuit {
         }
         let stop = stops[self.next_stop];
         let stop_m = track.arc_m(stop);
-        let window_end_m = (self.progress_m + lookahead_m).min(stop_m);
+        // Round a curve of small turns point by point, not along the chord.
+        let reach_m = |progress_m: f64| {
+            (progress_m + lookahead_m)
+                .min(stop_m)
+                .min(track.turn_limit_m(progress_m, approach.corner_angle_rad))
+        };
+        let window_end_m = reach_m(self.progress_m);
         self.progress_m = track
             .project(position, self.progress_m, window_end_m)
             .max(self.progress_m);
@@ -154,7 +161,7 @@ impl PurePursuit {
             return self.align(pose);
         }
 
-        let lookahead_at_m = (self.progress_m + lookahead_m).min(stop_m);
+        let lookahead_at_m = reach_m(self.progress_m);
         let target = track.point_at(lookahead_at_m);
         let distance_m = position.distance_to(target);
         let remaining_m = (stop_m - lookahead_at_m) + distance_m;
@@ -204,6 +211,7 @@ impl PurePursuit {
 mod tests {
     use super::*;
     use crate::control::scenarios::{cross_track_m, drive, square, Plant};
+    use crate::geometry::Point2;
 
     #[test]
     fn defaults_are_the_course_reports_gains() {
@@ -234,6 +242,46 @@ mod tests {
         let progress = pp.progress_m;
         pp.update(Pose2::new(0.2, 0.0, 0.0), 0.02);
         assert_eq!(pp.progress_m, progress);
+    }
+
+    #[test]
+    fn a_curve_of_small_turns_is_rounded_not_cut() {
+        // Round a wall end at (1, 0.25), 0.25 m from it, in 10° steps (none of them a stop):
+        // with a 0.3 m lookahead the chord would pass within 0.1 m of the wall end.
+        let wall_end = Point2::new(1.0, 0.25);
+        let mut points = vec![Point2::new(0.0, 0.0)];
+        for k in 0..=18 {
+            let a = -std::f64::consts::FRAC_PI_2 + (k as f64) * 10f64.to_radians();
+            points.push(Point2::new(
+                wall_end.x + 0.25 * a.cos(),
+                wall_end.y + 0.25 * a.sin(),
+            ));
+        }
+        points.push(Point2::new(0.0, 0.5));
+        let path: Vec<Pose2> = points
+            .windows(2)
+            .map(|w| Pose2::new(w[0].x, w[0].y, (w[1].y - w[0].y).atan2(w[1].x - w[0].x)))
+            .chain(std::iter::once(Pose2::new(0.0, 0.5, std::f64::consts::PI)))
+            .collect();
+        let config = PurePursuitConfig {
+            lookahead_m: 0.3,
+            ..PurePursuitConfig::default()
+        };
+        let mut pp = PurePursuit::new(config);
+        assert_eq!(pp.set_path(&path), Ok(()));
+        let run = drive(
+            |pose, dt| pp.update(pose, dt),
+            Pose2::new(0.0, 0.0, 0.0),
+            Plant::Ideal,
+            30.0,
+        );
+        let closest = run
+            .poses
+            .iter()
+            .map(|p| p.position().distance_to(wall_end))
+            .fold(f64::INFINITY, f64::min);
+        assert!(closest > 0.23, "passed {closest:.3} m from the wall end");
+        assert_eq!(run.final_status(), FollowStatus::Reached);
     }
 
     #[test]

@@ -310,6 +310,18 @@ impl Explorer {
                 ExplorerCommand::Continue
             }
             ExplorationState::ReturningHome => {
+                if map_changed {
+                    // What the robot sees on the way home may open a frontier after all.
+                    self.detect(map, pose);
+                    if let Some(f) = self.frontiers.first() {
+                        let reason = format!(
+                            "a frontier opened on the way home, {:.2} m away",
+                            f.path_distance_m
+                        );
+                        self.enter(now_s, ExplorationState::ExploringMap, reason);
+                        return self.choose_detected(now_s);
+                    }
+                }
                 let to_home = pose.position().distance_to(self.home.position());
                 match nav {
                     NavFeedback::Following => ExplorerCommand::Continue,
@@ -438,6 +450,29 @@ mod tests {
         assert_eq!(reasons[1].0, ExplorationState::ReturningHome);
         assert!(reasons[1].1.contains("no reachable frontier"));
         assert_eq!(ExplorationState::CompletedExploration.code(), 3);
+    }
+
+    #[test]
+    fn a_frontier_seen_on_the_way_home_is_explored_first() {
+        let mut e = Explorer::new(ExplorerConfig::default(), home());
+        e.update(0.0, home(), &grid(&CLOSED, 0.1), true, NavFeedback::Idle);
+        let away = Pose2::new(0.7, 0.3, 1.0);
+        e.update(1.0, away, &grid(&CLOSED, 0.1), true, NavFeedback::Idle);
+        assert_eq!(e.state(), ExplorationState::ReturningHome);
+        // The map as it was does not call it back; a wall that turns out to be open does.
+        assert_eq!(
+            e.update(1.5, away, &grid(&CLOSED, 0.1), true, NavFeedback::Following),
+            ExplorerCommand::Continue
+        );
+        let ExplorerCommand::GoTo(goal, None) =
+            e.update(2.0, away, &grid(&ROOM, 0.1), true, NavFeedback::Following)
+        else {
+            panic!("a frontier goal")
+        };
+        assert!(goal.x > 0.7, "{goal:?}");
+        assert_eq!(e.state(), ExplorationState::ExploringMap);
+        let last = e.transitions().last().expect("a transition");
+        assert!(last.reason.contains("on the way home"), "{}", last.reason);
     }
 
     #[test]

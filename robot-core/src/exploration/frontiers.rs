@@ -19,6 +19,10 @@ pub struct FrontierConfig {
     pub min_size_m: f64,
     /// How much a metre of frontier is worth against a metre of driving, when choosing.
     pub size_gain: f64,
+    /// The goal is the reachable cell nearest the frontier over known free cells, up to this
+    /// far: a frontier seen at a grazing angle along a wall touches only free cells too close to
+    /// the wall to drive on, but can be looked at from a little farther out, m.
+    pub goal_reach_m: f64,
 }
 
 impl Default for FrontierConfig {
@@ -27,6 +31,7 @@ impl Default for FrontierConfig {
             robot_radius_m: 0.1,
             min_size_m: 0.15,
             size_gain: 0.5,
+            goal_reach_m: 0.3,
         }
     }
 }
@@ -40,7 +45,8 @@ pub struct Frontier {
     pub size_m: f64,
     /// Number of unknown cells in it.
     pub cells: usize,
-    /// The reachable free cell beside it nearest (by path) to the robot: where to drive.
+    /// The reachable cell nearest it (within `goal_reach_m`; of equals, the one nearest by
+    /// path to the robot): where to drive.
     pub goal: Point2,
     /// Length of the path from the robot to `goal`, m.
     pub path_distance_m: f64,
@@ -135,6 +141,10 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
     };
     let mut seen = vec![false; cells.len()];
     let mut detection = Detection::default();
+    let reach_steps = (config.goal_reach_m / grid.resolution_m()).round().max(1.0) as usize;
+    // Cells within reach of the current cluster, marked with the cluster's number.
+    let mut reached_by = vec![usize::MAX; cells.len()];
+    let mut cluster = Vec::new();
     for start in 0..cells.len() {
         let (sx, sy) = ((start as i64) % w, (start as i64) / w);
         if seen[start] || !is_frontier(sx, sy) {
@@ -142,11 +152,11 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
         }
         // Flood the 8-connected cluster of frontier cells.
         seen[start] = true;
+        cluster.clear();
         let mut stack = vec![(sx, sy)];
-        let (mut count, mut cx, mut cy) = (0usize, 0.0, 0.0);
-        let mut best: Option<(f64, usize)> = None;
+        let (mut cx, mut cy) = (0.0, 0.0);
         while let Some((x, y)) = stack.pop() {
-            count += 1;
+            cluster.push((y * w + x) as usize);
             let c = grid.cell_center(Cell::new(x, y));
             (cx, cy) = (cx + c.x, cy + c.y);
             for (dx, dy) in NEIGHBOURS_8 {
@@ -155,14 +165,44 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
                     continue;
                 }
                 let n = (ny * w + nx) as usize;
-                if is_free(cells[n]) && dist[n].is_finite() && best.is_none_or(|b| dist[n] < b.0) {
-                    best = Some((dist[n], n));
-                }
                 if !seen[n] && is_frontier(nx, ny) {
                     seen[n] = true;
                     stack.push((nx, ny));
                 }
             }
+        }
+        let count = cluster.len();
+        // Breadth-first over known free cells out to the reach: of the nearest layer that holds
+        // reachable cells, the one the robot reaches soonest.
+        let mut best: Option<(f64, usize)> = None;
+        let mut layer: Vec<usize> = cluster.clone();
+        for &i in &layer {
+            reached_by[i] = start;
+        }
+        for _ in 0..reach_steps {
+            let mut next = Vec::new();
+            for &i in &layer {
+                let (x, y) = ((i as i64) % w, (i as i64) / w);
+                for (dx, dy) in NEIGHBOURS_8 {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if !inside(nx, ny) {
+                        continue;
+                    }
+                    let n = (ny * w + nx) as usize;
+                    if reached_by[n] == start || !is_free(cells[n]) {
+                        continue;
+                    }
+                    reached_by[n] = start;
+                    next.push(n);
+                    if dist[n].is_finite() && best.is_none_or(|b| dist[n] < b.0) {
+                        best = Some((dist[n], n));
+                    }
+                }
+            }
+            if best.is_some() {
+                break;
+            }
+            layer = next;
         }
         let size_m = count as f64 * grid.resolution_m();
         if size_m < config.min_size_m {
@@ -307,6 +347,36 @@ pub(crate) mod tests {
                 .len(),
             1
         );
+    }
+
+    #[test]
+    fn a_frontier_along_a_wall_is_looked_at_from_where_the_robot_can_drive() {
+        // Unknown cells hug the bottom wall (seen at a grazing angle): every free cell beside
+        // them is 0.1 m from the wall, too close for a 0.13 m radius; a row farther out is not.
+        let mut rows = vec!["##############################"];
+        rows.extend(["#............................#"; 10]);
+        rows.push("#............................#");
+        rows.push("#.............???????????????#");
+        rows.push("##############################");
+        let g = grid(&rows, 0.05);
+        let wide = FrontierConfig {
+            robot_radius_m: 0.13,
+            ..Default::default()
+        };
+        let robot = Point2::new(0.3, 0.4);
+        let d = find_frontiers(&g, robot, &wide);
+        assert_eq!(d.frontiers.len(), 1, "{d:?}");
+        let goal = d.frontiers[0].goal;
+        assert!(
+            (0.16..0.3).contains(&goal.y) && goal.x > 0.6,
+            "the goal {goal:?} is the nearest drivable cell above the frontier"
+        );
+        // Only the cells beside it: out of reach.
+        let adjacent_only = FrontierConfig {
+            goal_reach_m: 0.05,
+            ..wide
+        };
+        assert_eq!(find_frontiers(&g, robot, &adjacent_only).unreachable, 1);
     }
 
     #[test]

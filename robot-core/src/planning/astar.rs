@@ -285,15 +285,26 @@ impl Planner {
     }
 
     /// Greedy string pulling: from each kept waypoint, go straight to the farthest later one
-    /// the segment to which is clear.
+    /// the segment to which keeps the clearance of the grid path it replaces (less a cell), so
+    /// the shortcut does not hug the corners the obstacle penalty steered the path around.
     fn simplify(&self, waypoints: &[Point2]) -> Vec<Point2> {
+        let resolution_m = self.grid.resolution_m();
+        let clearance: Vec<f64> = waypoints
+            .iter()
+            .map(|&p| self.clearance_at(p).unwrap_or(0.0))
+            .collect();
         let mut kept = vec![waypoints[0]];
         let mut anchor = 0;
         let mut candidate = 1;
+        // The least clearance of the grid path from the anchor to the candidate's successor.
+        let mut least = clearance[0].min(clearance[1]);
         while candidate < waypoints.len() - 1 {
-            if !self.segment_is_clear(waypoints[anchor], waypoints[candidate + 1]) {
+            least = least.min(clearance[candidate + 1]);
+            let wanted = (least - resolution_m).max(self.config.robot_radius_m);
+            if self.segment_clearance_m(waypoints[anchor], waypoints[candidate + 1]) <= wanted {
                 kept.push(waypoints[candidate]);
                 anchor = candidate;
+                least = clearance[candidate].min(clearance[candidate + 1]);
             }
             candidate += 1;
         }
@@ -302,22 +313,36 @@ impl Planner {
     }
 
     /// Whether every point of the segment is farther than the robot radius from every
-    /// obstacle centre and lies on traversable cells. Conservative: samples every quarter cell
-    /// and bounds the clearance between samples from the cell distances.
+    /// obstacle centre and lies on traversable cells.
     pub fn segment_is_clear(&self, a: Point2, b: Point2) -> bool {
-        let resolution_m = self.grid.resolution_m();
-        let step_m = resolution_m / 4.0;
+        self.segment_clearance_m(a, b) > self.config.robot_radius_m
+    }
+
+    /// A lower bound on the distance from the segment to the nearest obstacle centre; 0 if it
+    /// crosses a cell the robot may not enter. Samples every quarter cell and bounds the
+    /// clearance between samples from the cell distances.
+    fn segment_clearance_m(&self, a: Point2, b: Point2) -> f64 {
+        let step_m = self.grid.resolution_m() / 4.0;
         let samples = (a.distance_to(b) / step_m).ceil().max(1.0) as usize;
-        (0..=samples).all(|k| {
+        let mut least = f64::INFINITY;
+        for k in 0..=samples {
             let t = k as f64 / samples as f64;
             let p = Point2::new(a.x + t * (b.x - a.x), a.y + t * (b.y - a.y));
-            self.traversable_index(p).is_some_and(|i| {
-                let center = self.grid.cell_center(self.grid.cell_at_index(i));
-                let distance_m = self.distances.at_index(i)
-                    * self.config.distance_transform.lower_bound_factor();
-                let clearance_m = distance_m - p.distance_to(center) - step_m / 2.0;
-                clearance_m > self.config.robot_radius_m
-            })
+            match self.clearance_at(p) {
+                Some(c) => least = least.min(c - step_m / 2.0),
+                None => return 0.0,
+            }
+        }
+        least
+    }
+
+    /// A lower bound on the distance from `p` to the nearest obstacle centre, if `p` is on a
+    /// cell the robot may enter.
+    fn clearance_at(&self, p: Point2) -> Option<f64> {
+        self.traversable_index(p).map(|i| {
+            let center = self.grid.cell_center(self.grid.cell_at_index(i));
+            self.distances.at_index(i) * self.config.distance_transform.lower_bound_factor()
+                - p.distance_to(center)
         })
     }
 }
@@ -648,6 +673,51 @@ mod tests {
             }
         }
         assert!(planned >= 10, "only {planned} of 20 random maps had a path");
+    }
+
+    #[test]
+    fn simplified_paths_round_a_wall_end_as_wide_as_the_grid_path() {
+        // A wall from the bottom edge to y = 2 m: the way from its left to its right goes round
+        // its end, where the obstacle penalty keeps the grid path well clear.
+        let (w, h) = (60, 60);
+        let mut cells = vec![-100i8; w * h];
+        for y in 0..40 {
+            cells[y * w + 30] = 100;
+        }
+        let grid = OccupancyGrid::from_cells(w, h, 0.05, Point2::default(), cells).expect("grid");
+        let (a, b) = (at(0.5, 0.5), at(2.5, 0.5));
+        let dense = Planner::new(&grid, PlannerConfig::default())
+            .expect("config")
+            .plan(a, b)
+            .expect("path");
+        let simple = Planner::new(
+            &grid,
+            PlannerConfig {
+                simplify_path: true,
+                ..PlannerConfig::default()
+            },
+        )
+        .expect("config")
+        .plan(a, b)
+        .expect("path");
+        let (dense_m, simple_m) = (
+            min_clearance_m(&grid, &dense.waypoints, 1.0),
+            min_clearance_m(&grid, &simple.waypoints, 1.0),
+        );
+        assert!(
+            dense_m > 0.2,
+            "the grid path passes {dense_m} m from the wall"
+        );
+        assert!(
+            simple_m >= dense_m - 0.05,
+            "{simple_m} m against {dense_m} m"
+        );
+        assert!(
+            simple.waypoints.len() * 4 < dense.waypoints.len(),
+            "{} of {} waypoints",
+            simple.waypoints.len(),
+            dense.waypoints.len()
+        );
     }
 
     #[test]

@@ -4,8 +4,9 @@
 //! frontier detection time.
 
 use crate::config::RobotConfig;
-use crate::files::read_world;
+use crate::files::{read_world, write_atomically};
 use crate::runtime::sim_link::SimLink;
+use crate::runtime::state::{NavStatus, Status};
 use crate::runtime::{Request, Runtime};
 use anyhow::{ensure, Context, Result};
 use robot_core::exploration::ExplorationState;
@@ -13,6 +14,7 @@ use robot_core::grid::{is_free, is_occupied, OccupancyGrid};
 use robot_core::sim::World;
 use serde::Serialize;
 use std::collections::VecDeque;
+use std::path::PathBuf;
 use std::time::Duration;
 
 #[derive(Serialize)]
@@ -24,7 +26,11 @@ struct Report {
     sim_s: f64,
     path_m: f64,
     return_error_m: f64,
+    /// How far SLAM's final pose is from the truth: its share of the return error.
+    slam_error_m: f64,
     contacts: u64,
+    /// Scans SLAM skipped because it was still busy: the machine did not keep up.
+    scans_dropped: u64,
     frontier_ms: Option<crate::runtime::state::TimingDto>,
     reason: Option<String>,
 }
@@ -79,8 +85,44 @@ fn coverage(
     Ok(known as f64 / reachable as f64)
 }
 
+/// `botlab explore`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct ExploreCli {
+    /// The world: `maze`, `convex` or a `.world` file.
+    #[arg(default_value = "maze")]
+    world: String,
+    /// Seed of the simulator's noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Simulated time per wall second.
+    #[arg(long, default_value_t = 10.0)]
+    speed: f64,
+    /// Give up after this much simulated time, s.
+    #[arg(long = "time-limit", default_value_t = 600.0)]
+    time_limit_s: f64,
+    /// Print one JSON object instead of the line.
+    #[arg(long)]
+    json: bool,
+    /// Print each transition, navigation change and contact as it happens (to stderr).
+    #[arg(long)]
+    trace: bool,
+    /// Save the final map here: PNG if the name ends in `.png`, else the course's `.map`.
+    #[arg(long = "save-map")]
+    save_map: Option<PathBuf>,
+}
+
 /// Runs one exploration; `Ok(false)` unless it completed.
-pub fn run(world_spec: &str, seed: u64, speed: f64, time_limit_s: f64, json: bool) -> Result<bool> {
+pub fn run(cli: &ExploreCli) -> Result<bool> {
+    let ExploreCli {
+        world: world_spec,
+        seed,
+        speed,
+        time_limit_s,
+        json,
+        trace,
+        save_map,
+    } = cli;
+    let (seed, speed, time_limit_s, json, trace) = (*seed, *speed, *time_limit_s, *json, *trace);
     ensure!(
         speed.is_finite() && (0.1..=100.0).contains(&speed),
         "--speed must be between 0.1 and 100"
@@ -103,9 +145,13 @@ pub fn run(world_spec: &str, seed: u64, speed: f64, time_limit_s: f64, json: boo
             .request(Request::ExplorationStart)
             .await
             .map_err(|e| anyhow::anyhow!(e.message))?;
+        let mut tracer = Tracer::default();
         loop {
-            tokio::time::sleep(Duration::from_millis(100)).await;
+            tokio::time::sleep(Duration::from_millis(if trace { 10 } else { 100 })).await;
             let s = runtime.streams.status.borrow().clone();
+            if trace {
+                tracer.print_changes(&s);
+            }
             let done = s.exploration.state.is_some_and(ExplorationState::is_final);
             if done || s.time_s > time_limit_s {
                 runtime.shutdown().await;
@@ -114,17 +160,30 @@ pub fn run(world_spec: &str, seed: u64, speed: f64, time_limit_s: f64, json: boo
         }
     })?;
     let map = runtime.streams.map.borrow().grid.clone();
+    if let Some(path) = save_map {
+        let bytes = if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+        {
+            map.to_png()?
+        } else {
+            map.to_map_string().into_bytes()
+        };
+        write_atomically(path, &bytes)?;
+    }
     let truth = status.truth.context("the simulator reports no truth")?;
     let e = &status.exploration;
     let report = Report {
-        world: world_spec.to_string(),
+        world: world_spec.clone(),
         seed,
         state: e.state.map_or("NONE".into(), |s| format!("{s:?}")),
         coverage: coverage(&world_copy, start.position(), &map)?,
         sim_s: e.elapsed_s,
         path_m: status.truth_distance_m.unwrap_or(0.0),
         return_error_m: (truth.x - start.x).hypot(truth.y - start.y),
+        slam_error_m: (truth.x - status.pose.x).hypot(truth.y - status.pose.y),
         contacts: status.contacts.unwrap_or(0),
+        scans_dropped: status.slam.scans_dropped,
         frontier_ms: e.frontier_ms,
         reason: e.reason.clone(),
     };
@@ -133,7 +192,7 @@ pub fn run(world_spec: &str, seed: u64, speed: f64, time_limit_s: f64, json: boo
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "{} (seed {}): {} after {:.1} s simulated, coverage {:.3}, driven {:.2} m, home within {:.3} m, {} contacts; frontier detection {}",
+            "{} (seed {}): {} after {:.1} s simulated, coverage {:.3}, driven {:.2} m, home within {:.3} m (SLAM off by {:.3} m), {} contacts, {} scans dropped; frontier detection {}",
             report.world,
             seed,
             report.state,
@@ -141,7 +200,9 @@ pub fn run(world_spec: &str, seed: u64, speed: f64, time_limit_s: f64, json: boo
             report.coverage,
             report.path_m,
             report.return_error_m,
+            report.slam_error_m,
             report.contacts,
+            report.scans_dropped,
             report.frontier_ms.map_or("—".into(), |t| format!("mean {:.2} ms, max {:.2} ms", t.mean, t.max)),
         );
         if let Some(r) = &report.reason {
@@ -149,6 +210,46 @@ pub fn run(world_spec: &str, seed: u64, speed: f64, time_limit_s: f64, json: boo
         }
     }
     Ok(completed)
+}
+
+/// What `--trace` last printed, to print only changes.
+#[derive(Default)]
+struct Tracer {
+    reason: Option<String>,
+    navigation: NavStatus,
+    contacts: u64,
+}
+
+impl Tracer {
+    fn print_changes(&mut self, s: &Status) {
+        let truth = s.truth.unwrap_or_default();
+        let at = format!(
+            "{:7.2} s  truth ({:.3}, {:.3}, {:+.2})  slam ({:.3}, {:.3}, {:+.2})",
+            s.time_s, truth.x, truth.y, truth.theta, s.pose.x, s.pose.y, s.pose.theta
+        );
+        let e = &s.exploration;
+        if e.reason != self.reason {
+            self.reason.clone_from(&e.reason);
+            eprintln!("{at}  {:?}: {}", e.state, e.reason.as_deref().unwrap_or(""));
+        }
+        // The goal and the state, not the distance left.
+        let mut navigation = s.navigation.clone();
+        if let NavStatus::Following { remaining_m, .. } = &mut navigation {
+            *remaining_m = 0.0;
+        }
+        if navigation != self.navigation {
+            eprintln!(
+                "{at}  navigation {}",
+                serde_json::to_string(&s.navigation).unwrap_or_default()
+            );
+            self.navigation = navigation;
+        }
+        let contacts = s.contacts.unwrap_or(0);
+        if contacts > self.contacts {
+            eprintln!("{at}  contact ({contacts} so far)");
+            self.contacts = contacts;
+        }
+    }
 }
 
 #[cfg(test)]

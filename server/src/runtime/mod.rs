@@ -67,12 +67,12 @@ impl Default for RuntimeConfig {
         // would erase walls.
         slam.mapper.clear_no_return = false;
         slam.mapper.max_range_m = 12.0;
+        let navigation = NavConfig::default();
         RuntimeConfig {
             slam_mode: SlamMode::Full,
             slam,
             map_size_m: 10.0,
             map_resolution_m: 0.05,
-            navigation: NavConfig::default(),
             control_period_s: 0.02,
             teleop_timeout_s: 0.5,
             teleop_max_speed_mps: 0.8,
@@ -80,12 +80,13 @@ impl Default for RuntimeConfig {
             exploration: ExplorerConfig {
                 // Reachable as navigation plans: with its margin.
                 frontiers: robot_core::exploration::FrontierConfig {
-                    robot_radius_m: 0.13,
+                    robot_radius_m: navigation.planner.robot_radius_m,
                     ..Default::default()
                 },
                 ..Default::default()
             },
             frontier_period_s: 0.5,
+            navigation,
         }
     }
 }

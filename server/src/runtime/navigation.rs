@@ -30,12 +30,14 @@ impl Default for NavConfig {
         motion.pure_pursuit.lookahead_m = 0.3;
         motion.pure_pursuit.approach.corner_angle_rad = 0.26;
         motion.pid.approach.corner_angle_rad = 0.26;
+        motion.pure_pursuit.approach.goal_tolerance_m = 0.01;
+        motion.pid.approach.goal_tolerance_m = 0.01;
         NavConfig {
             planner: PlannerConfig {
                 // The MBot's 0.1 m radius plus a margin for SLAM's error and the follower's:
                 // obstacle cells are judged by their centres, up to half a cell inside a wall.
-                robot_radius_m: 0.13,
-                min_clearance_m: 0.14,
+                robot_radius_m: 0.16,
+                min_clearance_m: 0.17,
                 // Straight runs between turns: the follower stops at every sharp vertex.
                 simplify_path: true,
                 ..PlannerConfig::default()
