@@ -1,7 +1,7 @@
 // @ts-check
 /**
  * The Explore tab: start and stop, and the state machine's state, frontier count, mapped area,
- * elapsed time and transitions; and the frontier layer, which comes alive when the server
+ * coverage (on the simulator), elapsed time and transitions; and the frontier layer, which comes alive when the server
  * streams frontiers. A server without exploration (`status.exploration.available` false, the
  * endpoints answering 501 `not_available`) gets disabled buttons that say why.
  * @module
@@ -32,6 +32,7 @@ export function explorationFacts(x, mappedM2) {
     ['status', typeof x.status_code === 'number' ? STATUS_WORDS[x.status_code] ?? String(x.status_code) : '–'],
     ['frontiers', x.frontiers === undefined ? '–' : String(x.frontiers)],
     ['mapped', mappedM2 === null ? '–' : `${fmt(mappedM2, 1)} m²`],
+    ...(typeof x.coverage === 'number' ? [/** @type {[string, string]} */ (['coverage', `${fmt(100 * x.coverage, 1)} % of the reachable world`])] : []),
     ['elapsed', x.elapsed_s === undefined ? '–' : `${fmt(x.elapsed_s, 1)} s`],
   ];
   if (x.home) rows.push(['home', fmtPose(x.home)]);

@@ -54,6 +54,8 @@
  * @property {Pose[]} [blacklist] frontier goals given up on
  * @property {Pose | null} [home]
  * @property {number} [elapsed_s] robot time since the start
+ * @property {number} [mapped_m2] area the server's map knows as free
+ * @property {number | null} [coverage] share of the world's reachable free space the map knows (simulator only)
  * @property {{mean: number, max: number} | null} [frontier_ms] frontier detection time per update
  */
 

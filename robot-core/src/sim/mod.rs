@@ -4,10 +4,12 @@
 //! Deterministic: a seed fixes every noise draw, so a run repeats exactly. It runs as fast as
 //! the caller steps it; one [`Simulator::step`] is one firmware tick.
 
+mod coverage;
 mod lidar;
 mod plant;
 mod world;
 
+pub use coverage::ReachableArea;
 pub use lidar::{Lidar, LidarConfig};
 pub use plant::{Floor, ImuParams, MotorParams};
 pub use world::{Segment, World, WorldError, WorldFile};

@@ -6,14 +6,11 @@
 use crate::config::RobotConfig;
 use crate::files::{read_world, write_atomically};
 use crate::runtime::sim_link::SimLink;
-use crate::runtime::state::{NavStatus, Status};
+use crate::runtime::state::{NavStatus, PoseDto, Status};
 use crate::runtime::{Request, Runtime};
 use anyhow::{ensure, Context, Result};
 use robot_core::exploration::ExplorationState;
-use robot_core::grid::{is_free, is_occupied, OccupancyGrid};
-use robot_core::sim::World;
 use serde::Serialize;
-use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -33,56 +30,6 @@ struct Report {
     scans_dropped: u64,
     frontier_ms: Option<crate::runtime::state::TimingDto>,
     reason: Option<String>,
-}
-
-/// Share of the world's free cells reachable from `start` (farther than a cell from any wall,
-/// so wall thickness in the map does not count against it) that the map knows as free.
-fn coverage(
-    world: &World,
-    start: robot_core::geometry::Point2,
-    map: &OccupancyGrid,
-) -> Result<f64> {
-    let res = map.resolution_m();
-    let truth = world.rasterize(res)?;
-    let (w, h) = (truth.width() as i64, truth.height() as i64);
-    let near_wall = |x: i64, y: i64| {
-        (-1..=1).any(|dy| {
-            (-1..=1).any(|dx| {
-                truth
-                    .get(robot_core::grid::Cell::new(x + dx, y + dy))
-                    .is_some_and(is_occupied)
-            })
-        })
-    };
-    let start = truth.cell_of(start);
-    let mut seen = vec![false; truth.cells().len()];
-    let mut queue = VecDeque::from([start]);
-    let (mut reachable, mut known) = (0usize, 0usize);
-    while let Some(c) = queue.pop_front() {
-        let Some(i) = truth.index(c) else { continue };
-        if seen[i] || truth.get(c).is_some_and(is_occupied) {
-            continue;
-        }
-        seen[i] = true;
-        if !near_wall(c.x, c.y) {
-            reachable += 1;
-            let p = truth.cell_center(c);
-            if map.get(map.cell_of(p)).is_some_and(is_free) {
-                known += 1;
-            }
-        }
-        for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
-            let n = robot_core::grid::Cell::new(c.x + dx, c.y + dy);
-            if n.x >= 0 && n.y >= 0 && n.x < w && n.y < h {
-                queue.push_back(n);
-            }
-        }
-    }
-    ensure!(
-        reachable > 0,
-        "the world has no free space around its start"
-    );
-    Ok(known as f64 / reachable as f64)
 }
 
 /// `botlab explore`'s arguments.
@@ -132,7 +79,6 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
     config.sim.seed = seed;
     config.firmware.calibration = config.sim.calibrated_firmware().calibration;
     let start = world.start;
-    let world_copy = world.world.clone();
     let link = SimLink::start(world, config.sim, config.firmware, speed);
     let runtime = Runtime::start(Box::new(link), config.runtime.clone(), &config.firmware)?;
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -150,7 +96,7 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
             tokio::time::sleep(Duration::from_millis(if trace { 10 } else { 100 })).await;
             let s = runtime.streams.status.borrow().clone();
             if trace {
-                tracer.print_changes(&s);
+                tracer.print_changes(&s, &runtime.streams.path.borrow());
             }
             let done = s.exploration.state.is_some_and(ExplorationState::is_final);
             if done || s.time_s > time_limit_s {
@@ -177,7 +123,7 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
         world: world_spec.clone(),
         seed,
         state: e.state.map_or("NONE".into(), |s| format!("{s:?}")),
-        coverage: coverage(&world_copy, start.position(), &map)?,
+        coverage: e.coverage.context("the simulator reports no coverage")?,
         sim_s: e.elapsed_s,
         path_m: status.truth_distance_m.unwrap_or(0.0),
         return_error_m: (truth.x - start.x).hypot(truth.y - start.y),
@@ -218,10 +164,11 @@ struct Tracer {
     reason: Option<String>,
     navigation: NavStatus,
     contacts: u64,
+    blacklisted: usize,
 }
 
 impl Tracer {
-    fn print_changes(&mut self, s: &Status) {
+    fn print_changes(&mut self, s: &Status, path: &[PoseDto]) {
         let truth = s.truth.unwrap_or_default();
         let at = format!(
             "{:7.2} s  truth ({:.3}, {:.3}, {:+.2})  slam ({:.3}, {:.3}, {:+.2})",
@@ -238,43 +185,32 @@ impl Tracer {
             *remaining_m = 0.0;
         }
         if navigation != self.navigation {
+            let waypoints: Vec<String> = path
+                .iter()
+                .map(|p| format!("({:.2}, {:.2})", p.x, p.y))
+                .collect();
             eprintln!(
-                "{at}  navigation {}",
-                serde_json::to_string(&s.navigation).unwrap_or_default()
+                "{at}  navigation {} by {}",
+                serde_json::to_string(&s.navigation).unwrap_or_default(),
+                waypoints.join(" ")
             );
             self.navigation = navigation;
+        }
+        if let Some(b) = e
+            .blacklist
+            .get(self.blacklisted..)
+            .and_then(|new| new.first())
+        {
+            eprintln!(
+                "{at}  gave up on the frontier goal ({:.2}, {:.2})",
+                b.x, b.y
+            );
+            self.blacklisted = e.blacklist.len();
         }
         let contacts = s.contacts.unwrap_or(0);
         if contacts > self.contacts {
             eprintln!("{at}  contact ({contacts} so far)");
             self.contacts = contacts;
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use robot_core::sim::WorldFile;
-
-    #[test]
-    fn coverage_counts_the_known_share_of_the_reachable_free_space() {
-        let w = WorldFile::parse(
-            "start 1 1 0\nwall 0 0 2 0\nwall 2 0 2 2\nwall 2 2 0 2\nwall 0 2 0 0\n",
-        )
-        .expect("world");
-        let mut map = w.world.rasterize(0.05).expect("raster");
-        assert!(
-            (coverage(&w.world, w.start.position(), &map).expect("coverage") - 1.0).abs() < 1e-12
-        );
-        // Forget the left half: about half covered.
-        let width = map.width();
-        for (i, c) in map.cells_mut().iter_mut().enumerate() {
-            if i % width < width / 2 {
-                *c = 0;
-            }
-        }
-        let half = coverage(&w.world, w.start.position(), &map).expect("coverage");
-        assert!((0.4..0.6).contains(&half), "{half}");
     }
 }

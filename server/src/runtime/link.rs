@@ -4,6 +4,7 @@
 use mbot_firmware::protocol::Message;
 use robot_core::geometry::Pose2;
 use robot_core::scan::{LidarScan, StampedPose};
+use robot_core::sim::ReachableArea;
 use serde::Serialize;
 use std::sync::mpsc::Receiver;
 
@@ -53,6 +54,11 @@ pub trait Link: Send {
     }
     /// How far the robot really drove, where the link can know (a simulator), m.
     fn truth_distance_m(&self) -> Option<f64> {
+        None
+    }
+    /// The free space the robot can reach, where the link knows the world (a simulator): what
+    /// exploration's coverage is measured against.
+    fn reachable_area(&self) -> Option<&ReachableArea> {
         None
     }
 }

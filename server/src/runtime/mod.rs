@@ -15,7 +15,7 @@ use navigation::{Goal, NavConfig, Navigator};
 use robot_core::control::{BodyCommand, MotionControllerConfig};
 use robot_core::exploration::{Explorer, ExplorerCommand, ExplorerConfig, NavFeedback};
 use robot_core::geometry::{Point2, Pose2};
-use robot_core::grid::OccupancyGrid;
+use robot_core::grid::{is_free, OccupancyGrid};
 use robot_core::scan::{pose_at, StampedPose};
 use robot_core::slam::{SlamConfig, SlamMode};
 use serde::{Deserialize, Serialize};
@@ -927,9 +927,21 @@ impl RobotLoop {
 
     fn exploration_status(&self) -> state::ExplorationStatus {
         let now_s = self.link.now_us() as f64 * 1e-6;
+        let map = self.latest_map.as_ref().map(|m| &m.grid);
+        let mapped_m2 = map.map_or(0.0, |g| {
+            let free = g.cells().iter().filter(|&&c| is_free(c)).count();
+            free as f64 * g.resolution_m() * g.resolution_m()
+        });
+        let coverage = self
+            .link
+            .reachable_area()
+            .zip(map)
+            .map(|(area, g)| area.coverage(g));
         let Some(e) = &self.explorer else {
             return state::ExplorationStatus {
                 available: true,
+                mapped_m2,
+                coverage,
                 ..Default::default()
             };
         };
@@ -954,6 +966,8 @@ impl RobotLoop {
                 .collect(),
             home: Some(e.home().into()),
             elapsed_s: e.elapsed_s(now_s),
+            mapped_m2,
+            coverage,
             frontier_ms: (!ms.is_empty()).then(|| state::TimingDto {
                 mean: ms.iter().sum::<f64>() / ms.len() as f64,
                 max: ms.iter().copied().fold(0.0, f64::max),

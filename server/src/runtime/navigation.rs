@@ -36,8 +36,8 @@ impl Default for NavConfig {
             planner: PlannerConfig {
                 // The MBot's 0.1 m radius plus a margin for SLAM's error and the follower's:
                 // obstacle cells are judged by their centres, up to half a cell inside a wall.
-                robot_radius_m: 0.16,
-                min_clearance_m: 0.17,
+                robot_radius_m: 0.18,
+                min_clearance_m: 0.19,
                 // Straight runs between turns: the follower stops at every sharp vertex.
                 simplify_path: true,
                 ..PlannerConfig::default()

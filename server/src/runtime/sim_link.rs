@@ -6,12 +6,15 @@ use mbot_firmware::protocol::Message;
 use mbot_firmware::FirmwareConfig;
 use robot_core::geometry::Pose2;
 use robot_core::scan::StampedPose;
-use robot_core::sim::{SimConfig, Simulator, WorldFile};
+use robot_core::sim::{ReachableArea, SimConfig, Simulator, WorldFile};
 use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+/// Cell size of the reachable area that coverage is measured on, m.
+const COVERAGE_CELL_M: f64 = 0.05;
 
 /// Truth poses go out at this rate of robot time (the course logs' TRUE_POSE runs at 100 Hz).
 const TRUTH_EVERY_TICKS: u64 = 2;
@@ -40,6 +43,7 @@ pub struct SimLink {
     events: Option<Receiver<LinkEvent>>,
     shared: Arc<Shared>,
     start: Pose2,
+    reachable: Option<ReachableArea>,
     thread: Option<JoinHandle<()>>,
     /// Wall time, ticks and scans at the last rate measurement, and the rates then.
     rate_mark: Mutex<RateMark>,
@@ -64,6 +68,7 @@ impl SimLink {
             distance_m: AtomicU64::new(0),
         });
         let start = world.start;
+        let reachable = ReachableArea::new(&world.world, start.position(), COVERAGE_CELL_M).ok();
         let sim = Simulator::new(config, firmware, world.world, world.start);
         let thread_shared = Arc::clone(&shared);
         let thread = std::thread::Builder::new()
@@ -75,6 +80,7 @@ impl SimLink {
             events: Some(ev_rx),
             shared,
             start,
+            reachable,
             thread,
             rate_mark: Mutex::new(RateMark {
                 at: Instant::now(),
@@ -189,6 +195,10 @@ impl Link for SimLink {
         Some(f64::from_bits(
             self.shared.distance_m.load(Ordering::Relaxed),
         ))
+    }
+
+    fn reachable_area(&self) -> Option<&ReachableArea> {
+        self.reachable.as_ref()
     }
 
     fn events(&mut self) -> Option<Receiver<LinkEvent>> {

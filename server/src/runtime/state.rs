@@ -205,6 +205,11 @@ pub struct ExplorationStatus {
     pub home: Option<PoseDto>,
     /// Robot time since the start, s.
     pub elapsed_s: f64,
+    /// Area the map knows as free, m².
+    pub mapped_m2: f64,
+    /// Share of the world's reachable free space the map knows as free, where the link knows
+    /// the world (the simulator).
+    pub coverage: Option<f64>,
     /// Frontier detection time per update, ms.
     pub frontier_ms: Option<TimingDto>,
 }
