@@ -19,6 +19,8 @@ pub struct FrontierConfig {
     pub min_size_m: f64,
     /// How much a metre of frontier is worth against a metre of driving, when choosing.
     pub size_gain: f64,
+    /// Which distance the choice weighs.
+    pub cost: FrontierCost,
     /// The goal is the reachable cell nearest the frontier over known free cells, up to this
     /// far: a frontier seen at a grazing angle along a wall touches only free cells too close to
     /// the wall to drive on, but can be looked at from a little farther out, m.
@@ -31,9 +33,22 @@ impl Default for FrontierConfig {
             robot_radius_m: 0.1,
             min_size_m: 0.15,
             size_gain: 0.5,
+            cost: FrontierCost::PathDistance,
             goal_reach_m: 0.3,
         }
     }
+}
+
+/// The distance a frontier's cost counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrontierCost {
+    /// The length of the path the robot would drive to it.
+    #[default]
+    PathDistance,
+    /// The straight line from the robot to its nearest cell, as ROS's explore_lite weighs it:
+    /// the baseline.
+    StraightLine,
 }
 
 /// One frontier the robot can reach.
@@ -50,7 +65,8 @@ pub struct Frontier {
     pub goal: Point2,
     /// Length of the path from the robot to `goal`, m.
     pub path_distance_m: f64,
-    /// Path distance minus the size gain: lower is better.
+    /// The distance (path, or straight line for the baseline) minus the size gain: lower is
+    /// better.
     pub cost: f64,
 }
 
@@ -204,6 +220,10 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
             }
             layer = next;
         }
+        let straight_m = cluster
+            .iter()
+            .map(|&i| robot.distance_to(grid.cell_center(grid.cell_at_index(i))))
+            .fold(f64::INFINITY, f64::min);
         let size_m = count as f64 * grid.resolution_m();
         if size_m < config.min_size_m {
             detection.too_small += 1;
@@ -219,7 +239,10 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
             cells: count,
             goal: grid.cell_center(grid.cell_at_index(goal)),
             path_distance_m,
-            cost: path_distance_m - config.size_gain * size_m,
+            cost: match config.cost {
+                FrontierCost::PathDistance => path_distance_m,
+                FrontierCost::StraightLine => straight_m,
+            } - config.size_gain * size_m,
         });
     }
     detection
@@ -315,6 +338,13 @@ pub(crate) mod tests {
             "path {} vs straight {straight}",
             f.path_distance_m
         );
+        // The baseline weighs the straight line instead.
+        let baseline = FrontierConfig {
+            cost: FrontierCost::StraightLine,
+            ..narrow
+        };
+        let b = &find_frontiers(&g, robot, &baseline).frontiers[0];
+        assert!(b.cost < f.cost - 0.8, "{} vs {}", b.cost, f.cost);
     }
 
     #[test]

@@ -7,4 +7,4 @@ pub mod frontiers;
 pub use explorer::{
     ExplorationState, Explorer, ExplorerCommand, ExplorerConfig, NavFeedback, Transition,
 };
-pub use frontiers::{find_frontiers, Detection, Frontier, FrontierConfig};
+pub use frontiers::{find_frontiers, Detection, Frontier, FrontierConfig, FrontierCost};

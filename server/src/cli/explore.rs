@@ -9,7 +9,7 @@ use crate::runtime::sim_link::SimLink;
 use crate::runtime::state::{NavStatus, PoseDto, Status};
 use crate::runtime::{Request, Runtime};
 use anyhow::{ensure, Context, Result};
-use robot_core::exploration::ExplorationState;
+use robot_core::exploration::{ExplorationState, FrontierCost};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -18,6 +18,7 @@ use std::time::Duration;
 struct Report {
     world: String,
     seed: u64,
+    frontier_cost: FrontierCost,
     state: String,
     coverage: f64,
     sim_s: f64,
@@ -30,6 +31,13 @@ struct Report {
     scans_dropped: u64,
     frontier_ms: Option<crate::runtime::state::TimingDto>,
     reason: Option<String>,
+}
+
+/// The `--frontier-cost` choices.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum CostArg {
+    PathDistance,
+    StraightLine,
 }
 
 /// `botlab explore`'s arguments.
@@ -53,6 +61,10 @@ pub struct ExploreCli {
     /// Print each transition, navigation change and contact as it happens (to stderr).
     #[arg(long)]
     trace: bool,
+    /// How frontiers are weighed: `path-distance` (botlab's) or `straight-line` (explore_lite's,
+    /// the baseline).
+    #[arg(long = "frontier-cost", value_enum, default_value_t = CostArg::PathDistance)]
+    frontier_cost: CostArg,
     /// Save the final map here: PNG if the name ends in `.png`, else the course's `.map`.
     #[arg(long = "save-map")]
     save_map: Option<PathBuf>,
@@ -67,6 +79,7 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
         time_limit_s,
         json,
         trace,
+        frontier_cost,
         save_map,
     } = cli;
     let (seed, speed, time_limit_s, json, trace) = (*seed, *speed, *time_limit_s, *json, *trace);
@@ -77,6 +90,11 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
     let world = read_world(world_spec)?;
     let mut config = RobotConfig::default();
     config.sim.seed = seed;
+    let config_cost = match frontier_cost {
+        CostArg::PathDistance => FrontierCost::PathDistance,
+        CostArg::StraightLine => FrontierCost::StraightLine,
+    };
+    config.runtime.exploration.frontiers.cost = config_cost;
     config.firmware.calibration = config.sim.calibrated_firmware().calibration;
     let start = world.start;
     let link = SimLink::start(world, config.sim, config.firmware, speed);
@@ -122,6 +140,7 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
     let report = Report {
         world: world_spec.clone(),
         seed,
+        frontier_cost: config_cost,
         state: e.state.map_or("NONE".into(), |s| format!("{s:?}")),
         coverage: e.coverage.context("the simulator reports no coverage")?,
         sim_s: e.elapsed_s,
