@@ -210,8 +210,23 @@ impl PurePursuit {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::scenarios::{cross_track_m, drive, square, Plant};
+    use crate::control::scenarios::{cross_track_m, drive, square, Plant, Run};
     use crate::geometry::Point2;
+
+    /// Follows `path` with this lookahead on the ideal plant, from the origin facing +x.
+    fn follow_from_origin(path: &[Pose2], lookahead_m: f64, seconds: f64) -> Run {
+        let mut pp = PurePursuit::new(PurePursuitConfig {
+            lookahead_m,
+            ..PurePursuitConfig::default()
+        });
+        assert_eq!(pp.set_path(path), Ok(()));
+        drive(
+            |pose, dt| pp.update(pose, dt),
+            Pose2::new(0.0, 0.0, 0.0),
+            Plant::Ideal,
+            seconds,
+        )
+    }
 
     #[test]
     fn defaults_are_the_course_reports_gains() {
@@ -263,18 +278,7 @@ mod tests {
             .map(|w| Pose2::new(w[0].x, w[0].y, (w[1].y - w[0].y).atan2(w[1].x - w[0].x)))
             .chain(std::iter::once(Pose2::new(0.0, 0.5, std::f64::consts::PI)))
             .collect();
-        let config = PurePursuitConfig {
-            lookahead_m: 0.3,
-            ..PurePursuitConfig::default()
-        };
-        let mut pp = PurePursuit::new(config);
-        assert_eq!(pp.set_path(&path), Ok(()));
-        let run = drive(
-            |pose, dt| pp.update(pose, dt),
-            Pose2::new(0.0, 0.0, 0.0),
-            Plant::Ideal,
-            30.0,
-        );
+        let run = follow_from_origin(&path, 0.3, 30.0);
         let closest = run
             .poses
             .iter()
@@ -286,19 +290,8 @@ mod tests {
 
     #[test]
     fn longer_lookahead_still_drives_the_square_corners() {
-        let config = PurePursuitConfig {
-            lookahead_m: 3.0,
-            ..PurePursuitConfig::default()
-        };
         let path = square(1.0);
-        let mut pp = PurePursuit::new(config);
-        assert_eq!(pp.set_path(&path), Ok(()));
-        let run = drive(
-            |pose, dt| pp.update(pose, dt),
-            Pose2::new(0.0, 0.0, 0.0),
-            Plant::Ideal,
-            40.0,
-        );
+        let run = follow_from_origin(&path, 3.0, 40.0);
         let worst = run
             .poses
             .iter()
