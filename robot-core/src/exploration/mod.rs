@@ -7,4 +7,6 @@ pub mod frontiers;
 pub use explorer::{
     ExplorationState, Explorer, ExplorerCommand, ExplorerConfig, NavFeedback, Transition,
 };
-pub use frontiers::{find_frontiers, Detection, Frontier, FrontierConfig, FrontierCost};
+pub use frontiers::{
+    find_frontiers, path_distances, Detection, Frontier, FrontierConfig, FrontierCost,
+};
