@@ -8,9 +8,8 @@ use crate::geometry::{Point2, Pose2};
 use crate::grid::OccupancyGrid;
 use serde::{Deserialize, Serialize};
 
-/// The states, with the LCM `exploration_status_t` codes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+/// The states, with the LCM `exploration_status_t` codes. Serialised by [`Self::name`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ExplorationState {
     /// Waiting for the first map.
     Initializing,
@@ -36,6 +35,17 @@ impl ExplorationState {
         }
     }
 
+    /// The name the API and the course use: `COMPLETED_EXPLORATION`, …
+    pub fn name(self) -> &'static str {
+        match self {
+            ExplorationState::Initializing => "INITIALIZING",
+            ExplorationState::ExploringMap => "EXPLORING_MAP",
+            ExplorationState::ReturningHome => "RETURNING_HOME",
+            ExplorationState::CompletedExploration => "COMPLETED_EXPLORATION",
+            ExplorationState::FailedExploration => "FAILED_EXPLORATION",
+        }
+    }
+
     /// The LCM `exploration_status_t.status` code: in progress 0, complete 1, failed 2.
     pub fn status_code(self) -> i8 {
         match self {
@@ -51,6 +61,12 @@ impl ExplorationState {
             self,
             ExplorationState::CompletedExploration | ExplorationState::FailedExploration
         )
+    }
+}
+
+impl Serialize for ExplorationState {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.name())
     }
 }
 

@@ -141,7 +141,7 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
         world: world_spec.clone(),
         seed,
         frontier_cost: config_cost,
-        state: e.state.map_or("NONE".into(), |s| format!("{s:?}")),
+        state: e.state.map_or("NONE", ExplorationState::name).into(),
         coverage: e.coverage.context("the simulator reports no coverage")?,
         sim_s: e.elapsed_s,
         path_m: status.truth_distance_m.unwrap_or(0.0),
@@ -196,7 +196,11 @@ impl Tracer {
         let e = &s.exploration;
         if e.reason != self.reason {
             self.reason.clone_from(&e.reason);
-            eprintln!("{at}  {:?}: {}", e.state, e.reason.as_deref().unwrap_or(""));
+            eprintln!(
+                "{at}  {}: {}",
+                e.state.map_or("NONE", ExplorationState::name),
+                e.reason.as_deref().unwrap_or("")
+            );
         }
         // The goal and the state, not the distance left.
         let mut navigation = s.navigation.clone();
