@@ -30,12 +30,15 @@ impl Default for NavConfig {
         motion.pure_pursuit.lookahead_m = 0.3;
         motion.pure_pursuit.approach.corner_angle_rad = 0.26;
         motion.pid.approach.corner_angle_rad = 0.26;
+        // Exploration must come home within 5 cm, and SLAM's own error takes 2–3 of them.
         motion.pure_pursuit.approach.goal_tolerance_m = 0.01;
         motion.pid.approach.goal_tolerance_m = 0.01;
         NavConfig {
             planner: PlannerConfig {
-                // The MBot's 0.1 m radius plus a margin for SLAM's error and the follower's:
-                // obstacle cells are judged by their centres, up to half a cell inside a wall.
+                // The MBot's 0.1 m radius plus a margin for SLAM's error (2–3 cm), the map's
+                // (obstacle cells are judged by their centres, up to half a cell diagonal from
+                // the wall: 3.5 cm) and the follower's: with less, exploring the maze touched
+                // wall ends.
                 robot_radius_m: 0.18,
                 min_clearance_m: 0.19,
                 // Straight runs between turns: the follower stops at every sharp vertex.
