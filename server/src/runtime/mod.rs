@@ -304,6 +304,7 @@ impl Runtime {
             slam_tx,
         );
         let mut robot = RobotLoop {
+            answers: Vec::new(),
             nav: Navigator::new(config.navigation.clone()),
             config,
             link,
@@ -377,6 +378,8 @@ impl Runtime {
 
 /// The robot loop's state.
 struct RobotLoop {
+    /// Answers to requests, sent once the status shows their effect.
+    answers: Vec<Box<dyn FnOnce() + Send>>,
     config: RuntimeConfig,
     link: Box<dyn Link>,
     slam: SlamWorker,
@@ -438,16 +441,23 @@ impl RobotLoop {
         slam_results: Receiver<SlamResult>,
     ) {
         loop {
-            let mut handled = false;
+            let (mut handled, mut last) = (false, false);
             while let Ok(request) = requests.try_recv() {
-                if self.handle(request) {
-                    return;
-                }
                 handled = true;
+                last = self.handle(request);
+                if last {
+                    break;
+                }
             }
             if handled {
-                // A client that reads the status after a request sees its effect.
+                // A client that reads the status after its answer sees the request's effect.
                 self.publish_status(true);
+                for answer in self.answers.drain(..) {
+                    answer();
+                }
+            }
+            if last {
+                return;
             }
             let now = self.link.now_us();
             if self
@@ -481,6 +491,13 @@ impl RobotLoop {
         }
     }
 
+    /// Answers a request once the status has been published.
+    fn answer<T: Send + 'static>(&mut self, reply: Reply<T>, result: Result<T, RuntimeError>) {
+        self.answers.push(Box::new(move || {
+            let _ = reply.send(result);
+        }));
+    }
+
     /// Handles one request; true when the loop must end.
     fn handle(&mut self, request: Request) -> bool {
         match request {
@@ -510,7 +527,7 @@ impl RobotLoop {
                         })
                 };
                 self.publish_path();
-                let _ = reply.send(result);
+                self.answer(reply, result);
             }
             Request::CancelGoal(reply) => {
                 if self.nav.active() {
@@ -518,7 +535,7 @@ impl RobotLoop {
                     self.send_body(BodyCommand::ZERO);
                 }
                 self.publish_path();
-                let _ = reply.send(Ok(()));
+                self.answer(reply, Ok(()));
             }
             Request::ExplorationStart(reply) => {
                 let result = if self.estop {
@@ -543,7 +560,7 @@ impl RobotLoop {
                     self.explore_seen = (u64::MAX, u64::MAX, i64::MIN);
                     Ok(())
                 };
-                let _ = reply.send(result);
+                self.answer(reply, result);
             }
             Request::ExplorationStop(reply) => {
                 if self.exploring {
@@ -552,7 +569,7 @@ impl RobotLoop {
                     self.send_body(BodyCommand::ZERO);
                     self.publish_path();
                 }
-                let _ = reply.send(Ok(()));
+                self.answer(reply, Ok(()));
             }
             Request::Teleop(vx, wz, reply) => {
                 let c = &self.config;
@@ -585,7 +602,7 @@ impl RobotLoop {
                     self.send_body(self.teleop.map_or(BodyCommand::ZERO, |t| t.0));
                     Ok(())
                 };
-                let _ = reply.send(result);
+                self.answer(reply, result);
             }
             Request::EStop(engage, reply) => {
                 if engage {
@@ -601,7 +618,7 @@ impl RobotLoop {
                     self.send_body(BodyCommand::ZERO);
                 }
                 self.publish_status(true);
-                let _ = reply.send(Ok(self.link.now_us()));
+                self.answer(reply, Ok(self.link.now_us()));
             }
             Request::SetPid(settings, reply) => {
                 let settings = *settings;
@@ -617,7 +634,7 @@ impl RobotLoop {
                         self.pid.send_replace(settings.clone());
                         settings
                     });
-                let _ = reply.send(result);
+                self.answer(reply, result);
             }
             Request::SlamMode(mode, reply) => {
                 let has_truth = !self.truth.is_empty();
@@ -633,7 +650,7 @@ impl RobotLoop {
                     self.slam.command(SlamCommand::SetMode(mode, None));
                     Ok(())
                 };
-                let _ = reply.send(result);
+                self.answer(reply, result);
             }
             Request::SlamReset(reply) => {
                 // An empty map to localize on would stay empty: a reset maps again.
@@ -644,7 +661,7 @@ impl RobotLoop {
                         .command(SlamCommand::SetMode(SlamMode::Full, None));
                 }
                 self.slam.command(SlamCommand::Reset);
-                let _ = reply.send(Ok(()));
+                self.answer(reply, Ok(()));
             }
             Request::LoadMap(grid, reply) => {
                 self.slam_mode = SlamMode::LocalizationOnly;
@@ -653,7 +670,7 @@ impl RobotLoop {
                     SlamMode::LocalizationOnly,
                     Some(*grid),
                 ));
-                let _ = reply.send(Ok(()));
+                self.answer(reply, Ok(()));
             }
             Request::Localize(pose, reply) => {
                 match pose {
@@ -663,11 +680,11 @@ impl RobotLoop {
                     }
                     None => self.slam.command(SlamCommand::Global),
                 }
-                let _ = reply.send(Ok(()));
+                self.answer(reply, Ok(()));
             }
             Request::Shutdown(reply) => {
                 self.stop_motors();
-                let _ = reply.send(Ok(()));
+                self.answer(reply, Ok(()));
                 return true;
             }
         }
