@@ -337,7 +337,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let outcome = match args.command.unwrap_or(Command::Serve(ServeCli::default())) {
         Command::Serve(cli) => serve::run(cli.into()),
-        Command::Explore(cli) => cli::explore::run(&cli),
+        Command::Explore(cli) => cli::explore::run(cli),
         Command::WsBench {
             clients,
             seconds,

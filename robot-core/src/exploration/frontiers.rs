@@ -220,10 +220,6 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
             }
             layer = next;
         }
-        let straight_m = cluster
-            .iter()
-            .map(|&i| robot.distance_to(grid.cell_center(grid.cell_at_index(i))))
-            .fold(f64::INFINITY, f64::min);
         let size_m = count as f64 * grid.resolution_m();
         if size_m < config.min_size_m {
             detection.too_small += 1;
@@ -241,7 +237,10 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
             path_distance_m,
             cost: match config.cost {
                 FrontierCost::PathDistance => path_distance_m,
-                FrontierCost::StraightLine => straight_m,
+                FrontierCost::StraightLine => cluster
+                    .iter()
+                    .map(|&i| robot.distance_to(grid.cell_center(grid.cell_at_index(i))))
+                    .fold(f64::INFINITY, f64::min),
             } - config.size_gain * size_m,
         });
     }

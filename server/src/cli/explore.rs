@@ -71,7 +71,7 @@ pub struct ExploreCli {
 }
 
 /// Runs one exploration; `Ok(false)` unless it completed.
-pub fn run(cli: &ExploreCli) -> Result<bool> {
+pub fn run(cli: ExploreCli) -> Result<bool> {
     let ExploreCli {
         world: world_spec,
         seed,
@@ -82,12 +82,11 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
         frontier_cost,
         save_map,
     } = cli;
-    let (seed, speed, time_limit_s, json, trace) = (*seed, *speed, *time_limit_s, *json, *trace);
     ensure!(
         speed.is_finite() && (0.1..=100.0).contains(&speed),
         "--speed must be between 0.1 and 100"
     );
-    let world = read_world(world_spec)?;
+    let world = read_world(&world_spec)?;
     let mut config = RobotConfig::default();
     config.sim.seed = seed;
     let config_cost = match frontier_cost {
@@ -124,7 +123,7 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
         }
     })?;
     let map = runtime.streams.map.borrow().grid.clone();
-    if let Some(path) = save_map {
+    if let Some(path) = &save_map {
         let bytes = if path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("png"))
@@ -138,7 +137,7 @@ pub fn run(cli: &ExploreCli) -> Result<bool> {
     let truth = status.truth.context("the simulator reports no truth")?;
     let e = &status.exploration;
     let report = Report {
-        world: world_spec.clone(),
+        world: world_spec,
         seed,
         frontier_cost: config_cost,
         state: e.state.map_or("NONE", ExplorationState::name).into(),

@@ -617,7 +617,6 @@ impl RobotLoop {
                     // The first command after a release is a stop, through the normal loop.
                     self.send_body(BodyCommand::ZERO);
                 }
-                self.publish_status(true);
                 self.answer(reply, Ok(self.link.now_us()));
             }
             Request::SetPid(settings, reply) => {
