@@ -208,7 +208,7 @@ async fn a_refused_goal_leaves_the_goal_in_progress_alone() {
     let server = Server::start();
     server.ready().await;
     let r = server.goal(FAR_CORNER.0, FAR_CORNER.1).await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     server
         .wait_for("navigation following", secs(0.5), |s| {
             s["navigation"]["state"] == "following"
@@ -442,7 +442,7 @@ async fn teleop_drives_the_robot_and_the_deadman_stops_it_half_a_second_later() 
     // ahead of the start (x = 1.22 m), so a robot that keeps going would hit it.
     let r = server.post("/api/teleop", r#"{"vx":0.1,"wz":0}"#).await;
     let sent = Instant::now();
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     assert_eq!(r.json()["ok"], true);
     server
         .wait_for("teleop in control", secs(0.45), |s| s["teleop"] == true)
@@ -481,7 +481,7 @@ async fn the_estop_cancels_the_goal_stops_the_motors_and_refuses_commands_until_
     let mut ws = server.ws();
     ws.send_text(r#"{"subscribe":["telemetry"]}"#);
     let r = server.goal(FAR_CORNER.0, FAR_CORNER.1).await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     server
         .wait_for("the robot to be under way", secs(10.0), |s| {
             s["navigation"]["state"] == "following"
@@ -490,7 +490,7 @@ async fn the_estop_cancels_the_goal_stops_the_motors_and_refuses_commands_until_
         .await;
     let r = server.post_empty("/api/estop").await;
     let engaged = Instant::now();
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     let s = server.status().await;
     assert_eq!(s["estop"], true, "{s}");
     assert_eq!(s["navigation"]["state"], "cancelled", "{s}");
@@ -543,7 +543,7 @@ async fn the_estop_cancels_the_goal_stops_the_motors_and_refuses_commands_until_
     assert_eq!(s["navigation"]["state"], "cancelled", "{s}");
     // Released, the robot takes goals again.
     let r = server.delete("/api/estop").await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     let s = server.status().await;
     assert_eq!(s["estop"], false, "{s}");
     let r = server.goal(FAR_CORNER.0, FAR_CORNER.1).await;
@@ -563,7 +563,7 @@ async fn cancelling_a_goal_stops_the_robot() {
     let server = Server::start();
     let start = pose(&server.ready().await["truth"]);
     let r = server.goal(FAR_CORNER.0, FAR_CORNER.1).await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     server
         .wait_for("the robot to be under way", secs(10.0), |s| {
             s["navigation"]["state"] == "following"
@@ -571,7 +571,7 @@ async fn cancelling_a_goal_stops_the_robot() {
         })
         .await;
     let r = server.delete("/api/goal").await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     assert_eq!(r.json()["ok"], true);
     let s = server
         .wait_for("the goal cancelled", secs(0.5), |s| {
@@ -588,7 +588,7 @@ async fn cancelling_a_goal_stops_the_robot() {
     assert_eq!(b["contacts"], 0, "{b}");
     // Cancelling with nothing to cancel is fine too.
     let r = server.delete("/api/goal").await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -617,7 +617,7 @@ async fn changed_gains_are_applied_echoed_by_the_firmware_streamed_and_saved() {
     let mut gains = before.clone();
     gains["firmware"]["wheel"]["kp"] = json!(new_kp);
     let r = server.put("/api/pid", &gains.to_string()).await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     assert_eq!(num(&r.json()["firmware"]["wheel"]["kp"], "kp"), new_kp);
     // The firmware's echo keeps it.
     let deadline = Instant::now() + secs(2.0);
@@ -672,7 +672,7 @@ async fn the_slam_mode_switches_an_invalid_one_is_refused_and_reset_works() {
     let r = server
         .put("/api/slam/mode", r#"{"mode":"localization-only"}"#)
         .await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     assert_eq!(r.json()["mode"], "localization-only");
     server
         .wait_for("localization-only in the status", secs(3.0), |s| {
@@ -683,10 +683,10 @@ async fn the_slam_mode_switches_an_invalid_one_is_refused_and_reset_works() {
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert_eq!(server.status().await["slam"]["mode"], "localization-only");
     let r = server.post_empty("/api/slam/reset").await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     assert_eq!(r.json()["ok"], true);
     let r = server.put("/api/slam/mode", r#"{"mode":"full"}"#).await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     server
         .wait_for("full in the status", secs(3.0), |s| {
             s["slam"]["mode"] == "full"
@@ -699,7 +699,7 @@ async fn the_map_downloads_as_course_map_png_pgm_and_yaml() {
     let server = Server::start();
     server.ready().await;
     let r = server.get("/api/map.map").await;
-    assert_eq!(r.status, 200);
+    r.assert_ok();
     let map = TextMap::parse(&r.text());
     // 10 m square, 5 cm cells, centred on the start.
     assert_eq!((map.width, map.height), (200, 200));
@@ -776,7 +776,7 @@ async fn an_uploaded_map_switches_slam_to_localization_and_garbage_is_refused() 
             &map.body,
         )
         .await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     let v = r.json();
     assert_eq!(v["ok"], true, "{v}");
     assert_eq!(v["slam_mode"], "localization-only", "{v}");
@@ -826,7 +826,7 @@ async fn localization_takes_a_pose_or_global_and_refuses_half_a_pose() {
     let r = server
         .post("/api/localization", r#"{"x":0.305,"y":0.305,"theta":0}"#)
         .await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     assert_eq!(r.json()["ok"], true);
     let s = server
         .wait_for("the pose near where it was set", secs(3.0), |s| {
@@ -835,7 +835,7 @@ async fn localization_takes_a_pose_or_global_and_refuses_half_a_pose() {
         .await;
     assert!(pose(&s["pose"]).0.is_finite());
     let r = server.post("/api/localization", r#"{"global":true}"#).await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     assert_eq!(r.json()["ok"], true);
     for body in [
         r#"{"x":1}"#,
@@ -856,7 +856,7 @@ async fn exploration_starts_streams_frontiers_refuses_a_second_start_and_stops()
     let mut ws = server.ws();
     ws.send_text(r#"{"subscribe":["frontiers"]}"#);
     let r = server.post_empty("/api/exploration/start").await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     let r = server.post_empty("/api/exploration/start").await;
     assert_eq!(r.status, 409, "{}", r.text());
     assert_eq!(r.error_code(), "already_exploring");
@@ -893,7 +893,7 @@ async fn exploration_starts_streams_frontiers_refuses_a_second_start_and_stops()
     );
     // Stopping ends it and the robot.
     let r = server.post_empty("/api/exploration/stop").await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     let s = server.status().await;
     assert_eq!(s["exploration"]["active"], false, "{s}");
     assert_eq!(s["navigation"]["state"], "cancelled", "{s}");
@@ -918,7 +918,7 @@ async fn map_deltas_keep_the_clients_copy_equal_to_a_fresh_keyframe() {
     let (mut deltas, mut tiles) = (0, 0);
     for goal in [FAR_CORNER, START] {
         let r = server.goal(goal.0, goal.1).await;
-        assert_eq!(r.status, 200, "{}", r.text());
+        r.assert_ok();
         let (mut left, deadline) = (false, Instant::now() + secs(60.0));
         loop {
             assert!(
@@ -960,7 +960,7 @@ async fn map_deltas_keep_the_clients_copy_equal_to_a_fresh_keyframe() {
     let r = server
         .put("/api/slam/mode", r#"{"mode":"localization-only"}"#)
         .await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     let mut history: Vec<MapCopy> = vec![copy.clone()];
     let mut closest = Vec::new();
     let matched = (0..20).any(|_| {
@@ -1019,7 +1019,7 @@ async fn a_slam_reset_or_a_new_map_subscription_starts_with_a_keyframe() {
     let mut ws = server.ws();
     let first = MapCopy::from_keyframe(&next_map_frame(&mut ws, secs(5.0)));
     let r = server.post_empty("/api/slam/reset").await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     // Deltas of the old epoch may still be under way; then a keyframe of a new one.
     let deadline = Instant::now() + secs(3.0);
     let reset = loop {
@@ -1210,10 +1210,10 @@ async fn a_token_guards_the_api_and_the_websocket_but_not_the_page() {
         b"",
     )
     .await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     assert!(r.json()["pose"].is_object());
     let r = http(addr, "GET", "/api/status?token=secret", &[], b"").await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     // Changing requests too.
     let r = http(addr, "POST", "/api/estop", &[], b"").await;
     assert_eq!(r.status, 401, "{}", r.text());
@@ -1281,9 +1281,9 @@ async fn binding_beyond_loopback_generates_a_token_and_requires_it() {
         b"",
     )
     .await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     let r = http(addr, "GET", &format!("/api/status?token={token}"), &[], b"").await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     assert!(matches!(
         WsClient::connect(addr, "/ws"),
         Err(WsRefused::Status(401))
@@ -1322,7 +1322,7 @@ async fn sigterm_stops_a_moving_robot_and_the_server_with_a_websocket_open() {
     let mut ws = server.ws();
     assert!(ws.next(secs(5.0)).is_some());
     let r = server.goal(FAR_CORNER.0, FAR_CORNER.1).await;
-    assert_eq!(r.status, 200, "{}", r.text());
+    r.assert_ok();
     sigterm(&server);
     let status = server
         .wait_timeout(secs(5.0))

@@ -246,6 +246,12 @@ impl Reply {
             .map(|(_, v)| v.as_str())
     }
 
+    /// Asserts a 200, with the body in the message if not.
+    #[track_caller]
+    pub fn assert_ok(&self) {
+        assert_eq!(self.status, 200, "{}", self.text());
+    }
+
     /// The body as text.
     pub fn text(&self) -> String {
         String::from_utf8_lossy(&self.body).into_owned()
