@@ -3,40 +3,26 @@
 // growing, the exploration buttons, the SLAM panel and the map files, and the renderer's
 // benchmark. One server, at --speed 3.
 
-import { after, before, describe, it } from 'node:test';
+import { describe, it } from 'node:test';
 import assert from 'node:assert/strict';
 import { readFileSync, readdirSync, writeFileSync } from 'node:fs';
 import path from 'node:path';
 import {
-  ARTIFACTS, REPO, VIEWPORT, eventually, launchBrowser, mapTransform, openDashboard, rest, screenshot, startServer,
-  status, unexpectedErrors, waitForText,
+  ARTIFACTS, REPO, VIEWPORT, dashboardFixture, eventually, mapTransform, rest, screenshot, status,
+  unexpectedErrors, waitForText,
 } from './harness.mjs';
 
-/** @type {import('./harness.mjs').Server} */
-let server;
-/** @type {import('playwright-core').Browser} */
-let browser;
-/** @type {import('./harness.mjs').Dashboard} */
-let dash;
+const suite = dashboardFixture(3);
 
 /** @returns {Promise<number>} known cells, as the page's map panel counts them */
-const knownOnPage = () => dash.page.evaluate(() => Number(document.getElementById('map-info')?.dataset.known ?? 0));
+const knownOnPage = () => suite.dash.page.evaluate(() => Number(document.getElementById('map-info')?.dataset.known ?? 0));
 
 describe('the dashboard', () => {
-  before(async () => {
-    server = await startServer({ speed: 3 });
-    browser = await launchBrowser();
-    dash = await openDashboard(browser, server.url);
-  });
-  after(async () => {
-    await browser?.close();
-    await server?.stop();
-  });
 
   it('loads with no console errors and fits 1280 × 800 without scrolling the map off', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.waitForTimeout(1500);
-    assert.deepEqual(dash.consoleErrors, []);
+    assert.deepEqual(suite.dash.consoleErrors, []);
     const layout = await page.evaluate(() => ({
       scrollW: document.documentElement.scrollWidth,
       scrollH: document.documentElement.scrollHeight,
@@ -54,7 +40,7 @@ describe('the dashboard', () => {
   it('serves the web/ files it was built with', async () => {
     const dir = path.join(REPO, 'web');
     for (const name of readdirSync(dir)) {
-      const r = await fetch(`${server.url}/${name}`);
+      const r = await fetch(`${suite.server.url}/${name}`);
       assert.equal(r.status, 200, name);
       const served = Buffer.from(await r.arrayBuffer());
       assert.ok(served.equals(readFileSync(path.join(dir, name))),
@@ -63,7 +49,7 @@ describe('the dashboard', () => {
   });
 
   it('shows the map, and the map grows as the robot sees more', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     const k0 = await knownOnPage();
     assert.ok(k0 > 100, `only ${k0} known cells`);
     // Free cells are drawn near-white: count them on the canvas itself.
@@ -77,23 +63,23 @@ describe('the dashboard', () => {
     assert.ok(whitePixels > 10000, `only ${whitePixels} free-cell pixels on the canvas`);
     // Drive along the first corridor (0.9 m of it is free ahead of the start pose) so the lidar
     // sees round the corner; stop as soon as the map has grown.
-    const drive = setInterval(() => { rest(server.url, 'POST', '/api/teleop', { vx: 0.15, wz: 0 }); }, 100);
+    const drive = setInterval(() => { rest(suite.server.url, 'POST', '/api/teleop', { vx: 0.15, wz: 0 }); }, 100);
     const startedMs = Date.now();
     try {
       await eventually(async () => (await knownOnPage()) > k0 * 1.05 + 20 || Date.now() - startedMs > 1500,
         { timeoutMs: 3000, what: 'driving' });
       clearInterval(drive);
-      await rest(server.url, 'POST', '/api/teleop', { vx: 0, wz: 0 });
+      await rest(suite.server.url, 'POST', '/api/teleop', { vx: 0, wz: 0 });
       await eventually(async () => (await knownOnPage()) > k0 * 1.05 + 20, { timeoutMs: 5000, what: `the known area to grow from ${k0} cells` });
     } finally {
       clearInterval(drive);
-      await rest(server.url, 'POST', '/api/teleop', { vx: 0, wz: 0 });
+      await rest(suite.server.url, 'POST', '/api/teleop', { vx: 0, wz: 0 });
     }
     // The page holds the server's map: the same number of known cells, give or take the last
     // deltas. SLAM may still be integrating the last scans, so compare until the two agree.
     const deadline = Date.now() + 5000;
     for (;;) {
-      const text = await (await fetch(`${server.url}/api/map.map`)).text();
+      const text = await (await fetch(`${suite.server.url}/api/map.map`)).text();
       const serverKnown = text.split('\n').slice(1).join(' ').trim().split(/\s+/).filter((v) => v !== '0').length;
       const pageKnown = await knownOnPage();
       const agree = Math.abs(serverKnown - pageKnown) < 0.1 * serverKnown;
@@ -107,7 +93,7 @@ describe('the dashboard', () => {
   });
 
   it('the wheel zooms about the pointer, a drag pans, Follow centres the robot', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-view="free"]');
     const before = await mapTransform(page);
     const at = { px: before.box.x + before.box.width * 0.4, py: before.box.y + before.box.height * 0.6 };
@@ -149,20 +135,20 @@ describe('the dashboard', () => {
     // Follow keeps the robot in the middle of the view.
     await page.click('[data-view="follow"]');
     await page.waitForTimeout(200);
-    const pose = (await status(server.url)).pose;
+    const pose = (await status(suite.server.url)).pose;
     const middle = await worldAt(before.box.x + before.box.width / 2, before.box.y + before.box.height / 2);
     assert.ok(Math.hypot(middle.x - pose.x, middle.y - pose.y) < 0.05, `the view's middle ${JSON.stringify(middle)} is not the robot ${JSON.stringify(pose)}`);
     await page.click('[data-view="fit"]');
   });
 
   it('exploration: start and stop change the state, or the buttons say it is not available', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="explore"]');
-    const s0 = await status(server.url);
+    const s0 = await status(suite.server.url);
     if (!s0.exploration.available) {
       // A server without exploration: the buttons are disabled with the reason, and the API
       // indeed answers 501 not_available.
-      const answer = await rest(server.url, 'POST', '/api/exploration/start');
+      const answer = await rest(suite.server.url, 'POST', '/api/exploration/start');
       assert.equal(answer.status, 501);
       assert.equal(answer.json.error.code, 'not_available');
       for (const id of ['#explore-start', '#explore-stop']) {
@@ -179,7 +165,7 @@ describe('the dashboard', () => {
     await page.waitForSelector('#explore-start:not([disabled])');
     await page.click('#explore-start');
     const running = await eventually(async () => {
-      const x = (await status(server.url)).exploration;
+      const x = (await status(suite.server.url)).exploration;
       return x.active && x.state ? x : null;
     }, { what: 'exploration to run' });
     await page.waitForSelector('#explore-info[data-active="true"]');
@@ -189,24 +175,24 @@ describe('the dashboard', () => {
     await page.waitForTimeout(1500);
     await screenshot(page, '03-exploring');
     await page.click('#explore-stop');
-    await eventually(async () => !(await status(server.url)).exploration.active, { what: 'exploration to stop' });
+    await eventually(async () => !(await status(suite.server.url)).exploration.active, { what: 'exploration to stop' });
     await page.waitForSelector('#explore-info[data-active="false"]');
     await page.waitForSelector('#explore-start:not([disabled])');
-    await rest(server.url, 'DELETE', '/api/goal');
+    await rest(suite.server.url, 'DELETE', '/api/goal');
   });
 
   it('SLAM panel: the mode select reaches the server', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="slam"]');
     await page.selectOption('#slam-mode', 'localization-only');
-    await eventually(async () => (await status(server.url)).slam.mode === 'localization-only', { what: 'localization-only' });
+    await eventually(async () => (await status(suite.server.url)).slam.mode === 'localization-only', { what: 'localization-only' });
     await page.selectOption('#slam-mode', 'full');
-    await eventually(async () => (await status(server.url)).slam.mode === 'full', { what: 'full' });
+    await eventually(async () => (await status(suite.server.url)).slam.mode === 'full', { what: 'full' });
     await eventually(async () => (await page.textContent('#slam-pill'))?.includes('full'), { what: 'the pill to say full' });
   });
 
   it('downloads the map as a valid .map (and a PNG)', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="slam"]');
     const [download] = await Promise.all([page.waitForEvent('download'), page.click('#dl-map')]);
     assert.equal(download.suggestedFilename(), 'map.map');
@@ -237,20 +223,20 @@ describe('the dashboard', () => {
   });
 
   it('loads a .map back (localization only), and Reset map starts mapping again', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="slam"]');
     await page.setInputFiles('#map-file', path.join(ARTIFACTS, 'map.map'));
     await waitForText(page, '#map-load-status', /Loaded map\.map: \d+ × \d+ cells; SLAM is now localization-only/);
-    await eventually(async () => (await status(server.url)).slam.mode === 'localization-only', { what: 'localization-only' });
+    await eventually(async () => (await status(suite.server.url)).slam.mode === 'localization-only', { what: 'localization-only' });
     await page.setInputFiles('#map-file', { name: 'bad.map', mimeType: 'text/plain', buffer: Buffer.from('hello') });
     await waitForText(page, '#map-load-status', /bad\.map refused \(invalid_map/);
     await page.click('#slam-reset');
-    await eventually(async () => (await status(server.url)).slam.mode === 'full', { what: 'the reset to map again' });
+    await eventually(async () => (await status(suite.server.url)).slam.mode === 'full', { what: 'the reset to map again' });
     await waitForText(page, '#slam-pill', /full/);
   });
 
   it('renders an 800 × 800 map, 2,000 particles and a 360-beam scan at the full stream rates at ≥ 30 fps', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="navigate"]');
     const result = await page.evaluate(() => /** @type {any} */ (globalThis).botlab.benchmark({ seconds: 5, keep: true }));
     await screenshot(page, '05-benchmark-800x800');
@@ -267,6 +253,6 @@ describe('the dashboard', () => {
     await eventually(async () => (await page.evaluate(() => document.getElementById('map-info')?.dataset.width)) === '200',
       { what: 'the live map to come back' });
     // The only errors: the refused bad.map (400) and the 501 probe above went through fetch in node, not the page.
-    assert.deepEqual(unexpectedErrors(dash.consoleErrors, [400]), []);
+    assert.deepEqual(unexpectedErrors(suite.dash.consoleErrors, [400]), []);
   });
 });

@@ -3,18 +3,13 @@
 // the joystick, and a gain changed in the form reaching the server while the plots keep
 // receiving telemetry. One server, at --speed 3.
 
-import { after, before, describe, it } from 'node:test';
+import { describe, it } from 'node:test';
 import assert from 'node:assert/strict';
 import {
-  eventually, launchBrowser, openDashboard, rest, screenshot, startServer, status, unexpectedErrors, waitForText,
+  dashboardFixture, eventually, rest, screenshot, status, unexpectedErrors, waitForText,
 } from './harness.mjs';
 
-/** @type {import('./harness.mjs').Server} */
-let server;
-/** @type {import('playwright-core').Browser} */
-let browser;
-/** @type {import('./harness.mjs').Dashboard} */
-let dash;
+const suite = dashboardFixture(3);
 
 const isTeleop = (/** @type {import('playwright-core').Request} */ r) => r.url().endsWith('/api/teleop');
 const sleep = (/** @type {number} */ ms) => new Promise((r) => setTimeout(r, ms));
@@ -22,9 +17,9 @@ const sleep = (/** @type {number} */ ms) => new Promise((r) => setTimeout(r, ms)
 /** Resolves once the robot's estimate has stayed within 5 mm and 0.01 rad for 400 ms. */
 async function standsStill() {
   return eventually(async () => {
-    const a = (await status(server.url)).pose;
+    const a = (await status(suite.server.url)).pose;
     await sleep(400);
-    const b = (await status(server.url)).pose;
+    const b = (await status(suite.server.url)).pose;
     return Math.hypot(a.x - b.x, a.y - b.y) < 0.005 && Math.abs(a.theta - b.theta) < 0.01 ? b : null;
   }, { timeoutMs: 5000, what: 'the robot to stand still' });
 }
@@ -43,25 +38,16 @@ async function setSlider(page, selector, value) {
 }
 
 describe('driving and tuning', () => {
-  before(async () => {
-    server = await startServer({ speed: 3 });
-    browser = await launchBrowser();
-    dash = await openDashboard(browser, server.url);
-  });
-  after(async () => {
-    await browser?.close();
-    await server?.stop();
-  });
 
   it('W drives forward, space stops, S drives back and letting go stops', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="drive"]');
     await setSlider(page, '#speed', 0.15);
     const start = await standsStill();
     const [first] = await Promise.all([page.waitForRequest(isTeleop), page.keyboard.down('w')]);
     assert.deepEqual(first.postDataJSON(), { vx: 0.15, wz: 0 });
-    await eventually(async () => (await status(server.url)).pose.x > start.x + 0.1, { what: 'the robot to move forward under W' });
-    assert.equal((await status(server.url)).teleop, true);
+    await eventually(async () => (await status(suite.server.url)).pose.x > start.x + 0.1, { what: 'the robot to move forward under W' });
+    assert.equal((await status(suite.server.url)).teleop, true);
     await waitForText(page, '#drive-cmd', /0\.15 m\/s/);
     await screenshot(page, '10-driving');
     // Space stops, even with W still held down. (A keep-alive of W may still be in flight when
@@ -73,14 +59,14 @@ describe('driving and tuning', () => {
     const stopped = await standsStill();
     await page.keyboard.up('w');
     await page.keyboard.down('s');
-    await eventually(async () => (await status(server.url)).pose.x < stopped.x - 0.1, { what: 'the robot to back up under S' });
+    await eventually(async () => (await status(suite.server.url)).pose.x < stopped.x - 0.1, { what: 'the robot to back up under S' });
     await page.keyboard.up('s');
     const back = await standsStill();
     assert.ok(Math.abs(back.x - start.x) < 0.2, `ended at ${back.x}, started at ${start.x}`);
   });
 
   it('the step response: a 0.3 m/s step run from the page, with its rise time and overshoot', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="tune"]');
     await page.click('#step-run');
     await page.waitForSelector('#step-result[data-rise-time-s]', { timeout: 20000 });
@@ -99,7 +85,7 @@ describe('driving and tuning', () => {
   });
 
   it('the joystick turns the robot, and letting go stops it', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="drive"]');
     const start = await standsStill();
     const box = await page.locator('#joystick').boundingBox();
@@ -108,14 +94,14 @@ describe('driving and tuning', () => {
     await page.mouse.move(cx, cy);
     await page.mouse.down();
     await page.mouse.move(cx - box.width * 0.4, cy, { steps: 4 });
-    await eventually(async () => Math.abs(Math.sin((await status(server.url)).pose.theta - start.theta)) > 0.2,
+    await eventually(async () => Math.abs(Math.sin((await status(suite.server.url)).pose.theta - start.theta)) > 0.2,
       { what: 'the robot to turn' });
     await page.mouse.up();
     await standsStill();
   });
 
   it('a gain changed in the form reaches the server, and the plots keep receiving telemetry', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="tune"]');
     const kp = '#pid-firmware-wheel-kp';
     await page.waitForSelector(kp);
@@ -124,17 +110,17 @@ describe('driving and tuning', () => {
     await page.fill(kp, '0.42');
     await page.press(kp, 'Tab');
     const pid = await eventually(async () => {
-      const p = (await rest(server.url, 'GET', '/api/pid')).json;
+      const p = (await rest(suite.server.url, 'GET', '/api/pid')).json;
       return Math.abs(p.firmware.wheel.kp - 0.42) < 1e-6 ? p : null;
     }, { what: 'GET /api/pid to show wheel kp 0.42' });
     assert.ok(Math.abs(pid.firmware.wheel.kp - 0.42) < 1e-6);
     await waitForText(page, '#pid-status', /Applied.*firmware\.wheel\.kp = 0\.42/);
     await eventually(async () => (await received()) > before + 300, { what: 'more telemetry' });
     // Drive a little so the plots show a response, then look at them.
-    const drive = setInterval(() => { rest(server.url, 'POST', '/api/teleop', { vx: 0, wz: 1.5 }); }, 100);
+    const drive = setInterval(() => { rest(suite.server.url, 'POST', '/api/teleop', { vx: 0, wz: 1.5 }); }, 100);
     await sleep(700);
     clearInterval(drive);
-    await rest(server.url, 'POST', '/api/teleop', { vx: 0, wz: 0 });
+    await rest(suite.server.url, 'POST', '/api/teleop', { vx: 0, wz: 0 });
     await page.locator('#plot-wheels').scrollIntoViewIfNeeded();
     await screenshot(page, '12-tuning-plots');
     await page.locator(kp).scrollIntoViewIfNeeded();
@@ -144,9 +130,9 @@ describe('driving and tuning', () => {
     await page.press(kp, 'Tab');
     assert.equal(await page.getAttribute(kp, 'aria-invalid'), 'true');
     await waitForText(page, '#pid-status', /Not applied.*firmware\.wheel\.kp must be 0 … 10/);
-    assert.ok(Math.abs((await rest(server.url, 'GET', '/api/pid')).json.firmware.wheel.kp - 0.42) < 1e-6);
+    assert.ok(Math.abs((await rest(suite.server.url, 'GET', '/api/pid')).json.firmware.wheel.kp - 0.42) < 1e-6);
     await page.click('#pid-revert');
     await eventually(async () => (await page.inputValue(kp)) === '0.42', { what: 'the form to reload' });
-    assert.deepEqual(unexpectedErrors(dash.consoleErrors, []), []);
+    assert.deepEqual(unexpectedErrors(suite.dash.consoleErrors, []), []);
   });
 });

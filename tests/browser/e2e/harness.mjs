@@ -4,6 +4,7 @@
 // screen ↔ world transform read off the page's own cursor readout.
 
 import { spawn } from 'node:child_process';
+import { after, before } from 'node:test';
 import { mkdirSync } from 'node:fs';
 import { createInterface } from 'node:readline';
 import { fileURLToPath } from 'node:url';
@@ -97,6 +98,34 @@ export async function openDashboard(browser, url, { waitForMap = true } = {}) {
     await page.waitForFunction(() => Number(document.getElementById('map-info')?.dataset.known ?? 0) > 0, null, { timeout: 10000 });
   }
   return { page, consoleErrors };
+}
+
+/**
+ * @typedef {object} Fixture
+ * @property {Server} server
+ * @property {import('playwright-core').Browser} browser
+ * @property {Dashboard} dash
+ */
+
+/**
+ * Registers the hooks of a suite that runs against one server at `speed`, seen through one
+ * dashboard: started before its tests, stopped after them. The fields are set once `before`
+ * has run.
+ * @param {number} speed
+ * @returns {Fixture}
+ */
+export function dashboardFixture(speed) {
+  const fixture = /** @type {Fixture} */ ({});
+  before(async () => {
+    fixture.server = await startServer({ speed });
+    fixture.browser = await launchBrowser();
+    fixture.dash = await openDashboard(fixture.browser, fixture.server.url);
+  });
+  after(async () => {
+    await fixture.browser?.close();
+    await fixture.server?.stop();
+  });
+  return fixture;
 }
 
 /**

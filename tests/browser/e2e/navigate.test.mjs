@@ -4,19 +4,14 @@
 // e-stop button and Escape. Also measures the time from a click to the goal request leaving
 // the page. One server, at --speed 5.
 
-import { after, before, describe, it } from 'node:test';
+import { before, describe, it } from 'node:test';
 import assert from 'node:assert/strict';
 import {
-  eventually, freezeView, launchBrowser, mapTransform, openDashboard, screenshot, startServer, status,
-  unexpectedErrors, waitForText,
+  dashboardFixture, eventually, freezeView, mapTransform, screenshot, status, unexpectedErrors,
+  waitForText,
 } from './harness.mjs';
 
-/** @type {import('./harness.mjs').Server} */
-let server;
-/** @type {import('playwright-core').Browser} */
-let browser;
-/** @type {import('./harness.mjs').Dashboard} */
-let dash;
+const suite = dashboardFixture(5);
 
 /** @param {{x: number, y: number}} a @param {{x: number, y: number}} b */
 const dist = (a, b) => Math.hypot(a.x - b.x, a.y - b.y);
@@ -30,21 +25,12 @@ const UP_THE_CORRIDOR = { x: 0.3, y: 1.5 };
 const ON_THE_WALL = { x: 0.61, y: 1.4 };
 
 describe('goals from the map', () => {
-  before(async () => {
-    server = await startServer({ speed: 5 });
-    browser = await launchBrowser();
-    dash = await openDashboard(browser, server.url);
-    await freezeView(dash.page);
-  });
-  after(async () => {
-    await browser?.close();
-    await server?.stop();
-  });
+  before(() => freezeView(suite.dash.page));
 
   it('a click on a free cell sends a goal, the path appears and the robot drives there', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     const T = await mapTransform(page);
-    const before = await status(server.url);
+    const before = await status(suite.server.url);
     const d0 = dist(before.pose, UP_THE_CORRIDOR);
     const { px, py } = T.toPage(UP_THE_CORRIDOR.x, UP_THE_CORRIDOR.y);
     const [request] = await Promise.all([page.waitForRequest(isGoalPost), page.mouse.click(px, py)]);
@@ -56,12 +42,12 @@ describe('goals from the map', () => {
     const planned = (await response?.json()).path;
     assert.ok(planned.length >= 2, `path ${JSON.stringify(planned)}`);
     // The page draws the path at once, from the answer; the robot may already be on its way.
-    await eventually(async () => ['following', 'reached'].includes((await status(server.url)).navigation.state), { what: 'following' });
+    await eventually(async () => ['following', 'reached'].includes((await status(suite.server.url)).navigation.state), { what: 'following' });
     await screenshot(page, '06-goal-following');
-    await eventually(async () => dist((await status(server.url)).pose, UP_THE_CORRIDOR) < d0 - 0.3,
+    await eventually(async () => dist((await status(suite.server.url)).pose, UP_THE_CORRIDOR) < d0 - 0.3,
       { timeoutMs: 15000, what: 'the robot to move towards the goal' });
     const reached = await eventually(async () => {
-      const s = await status(server.url);
+      const s = await status(suite.server.url);
       return s.navigation.state === 'reached' ? s : null;
     }, { timeoutMs: 30000, what: 'reached' });
     assert.ok(dist(reached.pose, UP_THE_CORRIDOR) < 0.1);
@@ -70,7 +56,7 @@ describe('goals from the map', () => {
   });
 
   it('measures the time from a click to the goal request leaving the page', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     const T = await mapTransform(page);
     await page.evaluate(() => {
       performance.clearResourceTimings();
@@ -112,21 +98,21 @@ describe('goals from the map', () => {
   });
 
   it('a click on a wall shows the planner\'s error', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     const T = await mapTransform(page);
-    const before = (await status(server.url)).navigation.state;
+    const before = (await status(suite.server.url)).navigation.state;
     const { px, py } = T.toPage(ON_THE_WALL.x, ON_THE_WALL.y);
     const [response] = await Promise.all([page.waitForResponse((r) => isGoalPost(r.request())), page.mouse.click(px, py)]);
     assert.equal(response.status(), 422);
     assert.equal((await response.json()).error.code, 'goal_in_collision');
     await page.waitForSelector('#nav-error:not([hidden])');
     await waitForText(page, '#nav-error', /goal_in_collision.*collision/);
-    assert.equal((await status(server.url)).navigation.state, before, 'a goal in collision changes nothing');
+    assert.equal((await status(suite.server.url)).navigation.state, before, 'a goal in collision changes nothing');
     await screenshot(page, '08-planner-error');
   });
 
   it('shift-drag gives the goal a heading', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     const T = await mapTransform(page);
     const goal = { x: 0.3, y: 1.0 };
     const { px, py } = T.toPage(goal.x, goal.y);
@@ -141,7 +127,7 @@ describe('goals from the map', () => {
     assert.ok(Math.abs(wrap(body.theta + Math.PI / 2)) < 0.05, `a drag down the screen is heading −π/2, not ${body.theta}`);
     // The status is refreshed every 100 ms: wait for this goal's "reached", not the last one's.
     const reached = await eventually(async () => {
-      const s = await status(server.url);
+      const s = await status(suite.server.url);
       const nav = s.navigation;
       return nav.state === 'reached' && nav.goal && dist(nav.goal, goal) < 0.03 ? s : null;
     }, { timeoutMs: 30000, what: 'reached' });
@@ -150,9 +136,9 @@ describe('goals from the map', () => {
   });
 
   it('right-drag sets the initial pose', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     const T = await mapTransform(page);
-    const truth = /** @type {{x: number, y: number, theta: number}} */ ((await status(server.url)).truth);
+    const truth = /** @type {{x: number, y: number, theta: number}} */ ((await status(suite.server.url)).truth);
     const { px, py } = T.toPage(truth.x, truth.y);
     await page.mouse.move(px, py);
     await page.mouse.down({ button: 'right' });
@@ -163,13 +149,13 @@ describe('goals from the map', () => {
     ]);
     const body = request.postDataJSON();
     assert.ok(dist(body, truth) < 0.03 && Math.abs(wrap(body.theta - truth.theta)) < 0.1, `pose ${JSON.stringify(body)} vs truth ${JSON.stringify(truth)}`);
-    await eventually(async () => dist((await status(server.url)).pose, truth) < 0.05, { what: 'the pose to be set' });
+    await eventually(async () => dist((await status(suite.server.url)).pose, truth) < 0.05, { what: 'the pose to be set' });
   });
 
   it('the E-STOP button and Escape engage the emergency stop; goals are refused meanwhile', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('#estop');
-    await eventually(async () => (await status(server.url)).estop, { what: 'status.estop' });
+    await eventually(async () => (await status(suite.server.url)).estop, { what: 'status.estop' });
     await page.waitForSelector('#estop-banner:not([hidden])');
     await screenshot(page, '09-estop');
     // A goal is refused, and the page says why.
@@ -179,21 +165,21 @@ describe('goals from the map', () => {
     assert.equal(response.status(), 409);
     await waitForText(page, '#nav-error', /estop_engaged/);
     await page.click('#estop-release');
-    await eventually(async () => !(await status(server.url)).estop, { what: 'the release' });
+    await eventually(async () => !(await status(suite.server.url)).estop, { what: 'the release' });
     await page.waitForSelector('#estop-banner', { state: 'hidden' });
     // Escape works wherever the focus is, a text field included.
     await page.click('[data-tab="tune"]');
     await page.waitForSelector('#pid-form input[type=number]');
     await page.focus('#pid-form input[type=number]');
     await page.keyboard.press('Escape');
-    await eventually(async () => (await status(server.url)).estop, { what: 'Escape to engage the e-stop' });
+    await eventually(async () => (await status(suite.server.url)).estop, { what: 'Escape to engage the e-stop' });
     await page.click('#estop-release');
-    await eventually(async () => !(await status(server.url)).estop, { what: 'the release' });
-    assert.deepEqual(unexpectedErrors(dash.consoleErrors, [409, 422]), []);
+    await eventually(async () => !(await status(suite.server.url)).estop, { what: 'the release' });
+    assert.deepEqual(unexpectedErrors(suite.dash.consoleErrors, [409, 422]), []);
   });
 
   it('the Global localization button asks the server for it', async () => {
-    const { page } = dash;
+    const { page } = suite.dash;
     await page.click('[data-tab="navigate"]');
     const [request] = await Promise.all([
       page.waitForRequest((r) => r.url().endsWith('/api/localization')),
