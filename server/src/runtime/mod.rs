@@ -123,6 +123,15 @@ impl RuntimeError {
             message: message.into(),
         }
     }
+
+    /// Refused while the emergency stop is engaged.
+    fn estop_engaged() -> Self {
+        RuntimeError::new(
+            ErrorKind::Conflict,
+            "estop_engaged",
+            "release the emergency stop first",
+        )
+    }
 }
 
 /// The gains of the firmware's wheel speed loop and the path follower, as the API shows them.
@@ -503,11 +512,7 @@ impl RobotLoop {
         match request {
             Request::Goal(goal, reply) => {
                 let result = if self.estop {
-                    Err(RuntimeError::new(
-                        ErrorKind::Conflict,
-                        "estop_engaged",
-                        "release the emergency stop first",
-                    ))
+                    Err(RuntimeError::estop_engaged())
                 } else {
                     let pose = self.pose();
                     let planned = self.nav.set_goal(goal, pose);
@@ -539,11 +544,7 @@ impl RobotLoop {
             }
             Request::ExplorationStart(reply) => {
                 let result = if self.estop {
-                    Err(RuntimeError::new(
-                        ErrorKind::Conflict,
-                        "estop_engaged",
-                        "release the emergency stop first",
-                    ))
+                    Err(RuntimeError::estop_engaged())
                 } else if self.exploring {
                     Err(RuntimeError::new(
                         ErrorKind::Conflict,
@@ -574,11 +575,7 @@ impl RobotLoop {
             Request::Teleop(vx, wz, reply) => {
                 let c = &self.config;
                 let result = if self.estop {
-                    Err(RuntimeError::new(
-                        ErrorKind::Conflict,
-                        "estop_engaged",
-                        "release the emergency stop first",
-                    ))
+                    Err(RuntimeError::estop_engaged())
                 } else if vx.abs() > c.teleop_max_speed_mps || wz.abs() > c.teleop_max_turn_radps {
                     Err(RuntimeError::new(
                         ErrorKind::BadRequest,
