@@ -86,6 +86,10 @@ pub fn run(cli: ExploreCli) -> Result<bool> {
         speed.is_finite() && (0.1..=100.0).contains(&speed),
         "--speed must be between 0.1 and 100"
     );
+    ensure!(
+        time_limit_s.is_finite() && time_limit_s > 0.0,
+        "--time-limit must be a positive number of seconds"
+    );
     let world = read_world(&world_spec)?;
     let mut config = RobotConfig::default();
     config.sim.seed = seed;
@@ -123,17 +127,6 @@ pub fn run(cli: ExploreCli) -> Result<bool> {
         }
     })?;
     let map = runtime.streams.map.borrow().grid.clone();
-    if let Some(path) = &save_map {
-        let bytes = if path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("png"))
-        {
-            map.to_png()?
-        } else {
-            map.to_map_string().into_bytes()
-        };
-        write_atomically(path, &bytes)?;
-    }
     let truth = status.truth.context("the simulator reports no truth")?;
     let e = &status.exploration;
     let report = Report {
@@ -172,6 +165,18 @@ pub fn run(cli: ExploreCli) -> Result<bool> {
         if let Some(r) = &report.reason {
             println!("  last transition: {r}");
         }
+    }
+    // After the report, so a map that cannot be written does not lose the run's outcome.
+    if let Some(path) = &save_map {
+        let bytes = if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+        {
+            map.to_png()?
+        } else {
+            map.to_map_string().into_bytes()
+        };
+        write_atomically(path, &bytes)?;
     }
     Ok(completed)
 }
