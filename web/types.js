@@ -36,7 +36,7 @@
  * @property {Pose} [goal]
  * @property {number} [remaining_m] following
  * @property {number} [error_m] reached
- * @property {string} [code] failed
+ * @property {string} [code] failed, blocked
  * @property {string} [reason] failed, blocked
  * @property {'user' | 'teleop' | 'estop'} [by] cancelled
  */

@@ -118,6 +118,8 @@ pub enum NavFeedback {
     Reached,
     /// No path, or the path was blocked.
     Failed,
+    /// The map changed and put the goal itself too close to a wall.
+    GoalLost,
 }
 
 /// What the explorer wants done.
@@ -293,7 +295,7 @@ impl Explorer {
                         self.give_up_on_target();
                         return self.choose(now_s, pose, map);
                     }
-                    NavFeedback::Following => {}
+                    NavFeedback::Following | NavFeedback::GoalLost => {}
                 }
                 if let Some(target) = self.target {
                     let d = pose.position().distance_to(target);
@@ -308,6 +310,11 @@ impl Explorer {
                         None => self.progress = Some((d, now_s)),
                         _ => {}
                     }
+                }
+                if nav == NavFeedback::GoalLost {
+                    // The frontier may well be there still, its goal a little further from
+                    // the wall: choose again, and count the progress on.
+                    return self.choose(now_s, pose, map);
                 }
                 if map_changed {
                     self.detect(map, pose);
@@ -380,8 +387,13 @@ impl Explorer {
     fn choose_detected(&mut self, now_s: f64) -> ExplorerCommand {
         match self.frontiers.first() {
             Some(f) => {
+                let same = self
+                    .target
+                    .is_some_and(|t| t.distance_to(f.goal) < self.config.same_frontier_m);
+                if !same {
+                    self.progress = None;
+                }
                 self.target = Some(f.goal);
-                self.progress = None;
                 ExplorerCommand::GoTo(f.goal, None)
             }
             None => self.go_home(now_s, "no reachable frontier left"),
@@ -542,6 +554,31 @@ mod tests {
                 &map,
                 false,
                 NavFeedback::Following,
+            );
+        }
+        assert_eq!(e.blacklist().len(), 1);
+        assert_eq!(e.state(), ExplorationState::ReturningHome);
+    }
+
+    #[test]
+    fn a_goal_the_map_moved_into_a_wall_is_chosen_again_not_blacklisted() {
+        let map = grid(&ROOM, 0.1);
+        let mut e = Explorer::new(ExplorerConfig::default(), home());
+        e.update(0.0, home(), &map, true, NavFeedback::Idle);
+        let first = e.update(1.0, home(), &map, true, NavFeedback::Idle);
+        assert_eq!(
+            e.update(2.0, home(), &map, true, NavFeedback::GoalLost),
+            first
+        );
+        assert!(e.blacklist().is_empty());
+        // Lost again and again without getting closer: the progress timeout still ends it.
+        for k in 0..20 {
+            e.update(
+                3.0 + f64::from(k),
+                home(),
+                &map,
+                true,
+                NavFeedback::GoalLost,
             );
         }
         assert_eq!(e.blacklist().len(), 1);

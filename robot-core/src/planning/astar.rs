@@ -220,6 +220,35 @@ impl Planner {
             .flatten()
     }
 
+    /// The centre of the traversable cell nearest `p`, no farther than `within_m`, from which
+    /// `goal` can be reached: the way out for a robot that stands inside the margin.
+    pub fn nearest_exit(&self, p: Point2, goal: Point2, within_m: f64) -> Option<Point2> {
+        let goal_component = self
+            .traversable_index(goal)
+            .map(|i| self.components[self.costs.pad(i)])?;
+        let centre = self.cell_index(p).map(|i| self.grid.cell_at_index(i))?;
+        let reach = (within_m / self.grid.resolution_m()).ceil() as i64;
+        let mut best: Option<(f64, Point2)> = None;
+        for dy in -reach..=reach {
+            for dx in -reach..=reach {
+                let cell = crate::grid::Cell::new(centre.x + dx, centre.y + dy);
+                let Some(i) = self.grid.index(cell) else {
+                    continue;
+                };
+                let padded = self.costs.pad(i);
+                if !self.costs.passable(padded) || self.components[padded] != goal_component {
+                    continue;
+                }
+                let c = self.grid.cell_center(cell);
+                let d = c.distance_to(p);
+                if d <= within_m && best.is_none_or(|(b, _)| d < b) {
+                    best = Some((d, c));
+                }
+            }
+        }
+        best.map(|(_, c)| c)
+    }
+
     /// Plans from `start` to `goal` (map frame, metres).
     pub fn plan(&mut self, start: Point2, goal: Point2) -> Result<Path, PlanError> {
         let start_index = self.cell_index(start).ok_or(PlanError::StartOutsideMap)?;
@@ -491,6 +520,45 @@ mod tests {
             Err(PlanError::Unreachable)
         );
         assert_eq!(PlanError::Unreachable.code(), "unreachable");
+    }
+
+    #[test]
+    fn the_nearest_exit_from_inside_the_margin_is_the_closest_cell_with_room() {
+        // A wall along x = 0 (0.1 m cells).
+        let grid = draw(
+            &[
+                "#..........",
+                "#..........",
+                "#..........",
+                "#..........",
+                "#..........",
+                "#..........",
+                "#..........",
+            ],
+            0.1,
+        );
+        let config = PlannerConfig {
+            robot_radius_m: 0.2,
+            min_clearance_m: 0.2,
+            obstacle_penalty: false,
+            ..PlannerConfig::default()
+        };
+        let planner = Planner::new(&grid, config).expect("config");
+        let (start, goal) = (at(0.15, 0.35), at(0.95, 0.35));
+        assert!(!planner.is_traversable(start));
+        let exit = planner.nearest_exit(start, goal, 0.3).expect("an exit");
+        assert!(planner.is_traversable(exit), "{exit:?}");
+        assert!(
+            (exit.y - 0.35).abs() < 1e-9,
+            "straight out from the wall: {exit:?}"
+        );
+        assert!(!planner.is_traversable(at(exit.x - 0.1, exit.y)));
+        assert_eq!(planner.nearest_exit(start, goal, 0.05), None, "too far");
+        assert_eq!(
+            planner.nearest_exit(start, at(0.05, 0.35), 0.3),
+            None,
+            "goal in the wall"
+        );
     }
 
     #[test]

@@ -46,6 +46,10 @@ pub trait Link: Send {
     fn initial_pose(&self) -> Pose2;
     /// The link's health.
     fn health(&self) -> LinkHealth;
+    /// The runtime has acted on what the robot did and lets it run up to this robot time, µs.
+    /// A simulated robot waits for it, so that a busy machine slows the simulation down instead
+    /// of changing its outcome; a real robot waits for no one.
+    fn pace(&self, _until_us: i64) {}
     /// Takes the event stream (once).
     fn events(&mut self) -> Option<Receiver<LinkEvent>>;
     /// Collisions so far, where the link can know (a simulator).

@@ -441,6 +441,10 @@ const TELEMETRY_KEPT: usize = 500;
 const HISTORY_US: i64 = 5_000_000;
 /// Timesync twice a second: the firmware stops after a second without one.
 const TIMESYNC_PERIOD_US: i64 = 500_000;
+/// How far (robot time) a simulated robot may drive past a scan SLAM is still working on: about
+/// what an update takes on a Pi, so that a simulation's outcome does not depend on how busy the
+/// machine running it is.
+const SLAM_LAG_US: i64 = 100_000;
 
 impl RobotLoop {
     fn run(
@@ -493,11 +497,28 @@ impl RobotLoop {
                     return;
                 }
             }
+            let pace = self.pace_until_us();
             while let Ok(result) = slam_results.try_recv() {
                 self.slam_result(result);
             }
+            self.link.pace(pace);
             self.publish_status(false);
         }
+    }
+
+    /// How far the robot may run before this loop has caught up: two control periods past the
+    /// last control step and, while SLAM is busy, [`SLAM_LAG_US`] past its scan. Taken before
+    /// reading SLAM's results, since a scan counts as finished once its result is sent.
+    fn pace_until_us(&self) -> i64 {
+        let period_us = (self.config.control_period_s * 1e6) as i64;
+        let control = self
+            .last_control_us
+            .map_or(i64::MAX, |t| t.saturating_add(2 * period_us));
+        let slam = self
+            .slam
+            .pending_through_us()
+            .map_or(i64::MAX, |t| t.saturating_add(SLAM_LAG_US));
+        control.min(slam)
     }
 
     /// Answers a request once the status has been published.
@@ -902,6 +923,9 @@ impl RobotLoop {
             match self.nav.status() {
                 state::NavStatus::Following { .. } => NavFeedback::Following,
                 state::NavStatus::Reached { .. } => NavFeedback::Reached,
+                state::NavStatus::Blocked { code, .. } if code == "goal_in_collision" => {
+                    NavFeedback::GoalLost
+                }
                 state::NavStatus::Failed { .. } | state::NavStatus::Blocked { .. } => {
                     NavFeedback::Failed
                 }
@@ -925,6 +949,7 @@ impl RobotLoop {
         match command {
             ExplorerCommand::Continue => {}
             ExplorerCommand::GoTo(position, theta) => {
+                self.nav.use_map(&map, now_us, pose);
                 if self.nav.set_goal(Goal { position, theta }, pose).is_err() {
                     self.explore_goal_failed = true;
                 }

@@ -21,6 +21,8 @@ pub struct NavConfig {
 
 /// The MBot's own radius: the planner's fallback when the robot is already inside the margin.
 const BODY_RADIUS_M: f64 = 0.1;
+/// How far a robot inside the margin looks for the way out to full clearance, m.
+const EXIT_REACH_M: f64 = 0.15;
 
 impl Default for NavConfig {
     fn default() -> Self {
@@ -147,15 +149,19 @@ impl Navigator {
     /// Rebuilds the planner from `map` when it changed and the refresh period has passed;
     /// while following, re-plans if the new map blocks the rest of the path.
     pub fn refresh_map(&mut self, map: &std::sync::Arc<MapSnapshot>, now_us: i64, pose: Pose2) {
-        let key = (map.epoch, map.version);
-        if self.planned_version == Some(key) {
-            return;
-        }
         let due = self.planner_built_us.is_none_or(|t| {
             (now_us - t) as f64 * 1e-6 >= self.config.planner_refresh_s
                 || self.planned_version.map(|v| v.0) != Some(map.epoch)
         });
-        if !due {
+        if due {
+            self.use_map(map, now_us, pose);
+        }
+    }
+
+    /// Rebuilds the planner from `map` now if it changed, as for a goal chosen on that very map
+    /// (exploration's), which a planner up to a refresh period older could refuse.
+    pub fn use_map(&mut self, map: &std::sync::Arc<MapSnapshot>, now_us: i64, pose: Pose2) {
+        if self.planned_version == Some((map.epoch, map.version)) {
             return;
         }
         match Planner::new(&map.grid, self.config.planner.clone()) {
@@ -163,13 +169,14 @@ impl Navigator {
             Err(_) => return,
         }
         self.planned_map = Some(std::sync::Arc::clone(map));
-        self.planned_version = Some(key);
+        self.planned_version = Some((map.epoch, map.version));
         self.planner_built_us = Some(now_us);
         if let (true, Some(goal)) = (self.active(), self.goal) {
             if !self.rest_is_clear(pose) {
                 if let Err(e) = self.plan(goal, pose) {
                     self.status = NavStatus::Blocked {
                         goal: goal.dto(),
+                        code: e.code.into(),
                         reason: e.message,
                     };
                     self.stop_following();
@@ -215,10 +222,8 @@ impl Navigator {
             message: "there is no map to plan on yet".into(),
         })?;
         let path = match planner.plan(pose.position(), goal.position) {
-            // Inside the margin (SLAM put the robot a little close to a wall): get out with the
-            // body's own radius.
             Err(PlanError::StartInCollision) => {
-                self.plan_with_body_radius(pose.position(), goal.position)
+                self.plan_from_inside_margin(pose.position(), goal.position)
             }
             other => other,
         }
@@ -253,8 +258,12 @@ impl Navigator {
         Ok(())
     }
 
-    fn plan_with_body_radius(
-        &self,
+    /// Inside the margin (SLAM put the robot a little close to a wall): straight out to the
+    /// nearest cell with the full margin, if the body fits along the way, and on from there
+    /// with it; else with the body's own radius all the way. A whole path at the body's radius
+    /// grazes every wall end it passes.
+    fn plan_from_inside_margin(
+        &mut self,
         start: Point2,
         goal: Point2,
     ) -> Result<robot_core::planning::Path, PlanError> {
@@ -267,9 +276,18 @@ impl Navigator {
             min_clearance_m: BODY_RADIUS_M * 1.05,
             ..self.config.planner.clone()
         };
-        Planner::new(&map.grid, config)
-            .map_err(|_| PlanError::StartInCollision)?
-            .plan(start, goal)
+        let mut body = Planner::new(&map.grid, config).map_err(|_| PlanError::StartInCollision)?;
+        let planner = self.planner.as_mut().ok_or(PlanError::StartInCollision)?;
+        let exit = planner
+            .nearest_exit(start, goal, EXIT_REACH_M)
+            .filter(|&exit| body.segment_is_clear(start, exit));
+        match exit {
+            Some(exit) => planner.plan(exit, goal).map(|mut path| {
+                path.waypoints.insert(0, start);
+                path
+            }),
+            None => body.plan(start, goal),
+        }
     }
 
     fn fail(&mut self, goal: Goal, e: NavError) {
@@ -341,4 +359,71 @@ fn nearest_segment(path: &[Pose2], p: Point2) -> Option<usize> {
         .map(|(i, w)| (i, distance_to_segment(p, w[0].position(), w[1].position())))
         .min_by(|a, b| a.1.total_cmp(&b.1))
         .map(|(i, _)| i)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use robot_core::grid::OccupancyGrid;
+    use std::sync::Arc;
+
+    /// A 2 × 1 m room, 5 cm cells, walled all round, with a wall end sticking up from its floor
+    /// at x = 1 m.
+    fn room() -> Arc<MapSnapshot> {
+        let (w, h, res) = (40usize, 20usize, 0.05);
+        let mut cells = vec![-100i8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                if x == 0 || y == 0 || x == w - 1 || y == h - 1 || (x == 20 && y < 10) {
+                    cells[y * w + x] = 100;
+                }
+            }
+        }
+        let grid = OccupancyGrid::from_cells(w, h, res, Point2::default(), cells).expect("grid");
+        Arc::new(MapSnapshot {
+            version: 1,
+            epoch: 0,
+            grid,
+        })
+    }
+
+    #[test]
+    fn from_inside_the_margin_it_steps_out_then_keeps_the_full_margin() {
+        let map = room();
+        let mut nav = Navigator::new(NavConfig::default());
+        // Beside the wall end, 0.14 m from it: inside the 0.18 m margin, clear of the body.
+        let start = Pose2::new(1.16, 0.46, 0.0);
+        nav.refresh_map(&map, 0, start);
+        let goal = Goal {
+            position: Point2::new(0.5, 0.3),
+            theta: None,
+        };
+        assert_eq!(nav.set_goal(goal, start), Ok(()));
+        let path = nav.path();
+        let full = Planner::new(&map.grid, NavConfig::default().planner).expect("planner");
+        assert!(path[0].position().distance_to(start.position()) < 1e-9);
+        assert!(
+            full.is_traversable(path[1].position()),
+            "out: {:?}",
+            path[1]
+        );
+        assert!(path[1].position().distance_to(start.position()) <= EXIT_REACH_M);
+        // Round the wall end with the full margin (less the grid's rounding), not the body's.
+        let wall_centres: Vec<Point2> = (0..map.grid.cells().len())
+            .filter(|&i| map.grid.cells()[i] > 0)
+            .map(|i| map.grid.cell_center(map.grid.cell_at_index(i)))
+            .collect();
+        for w in path[1..].windows(2) {
+            let (a, b) = (w[0].position(), w[1].position());
+            for k in 0..=20 {
+                let t = f64::from(k) / 20.0;
+                let p = Point2::new(a.x + t * (b.x - a.x), a.y + t * (b.y - a.y));
+                let clearance = wall_centres
+                    .iter()
+                    .map(|c| c.distance_to(p))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(clearance > 0.17, "{p:?} is {clearance:.3} m from a wall");
+            }
+        }
+    }
 }

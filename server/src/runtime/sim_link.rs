@@ -1,5 +1,6 @@
-//! The simulated robot as a [`Link`]: the simulator steps on its own thread, paced to real time
-//! times a speed factor, and talks through the same messages a Pico would.
+//! The simulated robot as a [`Link`]: the simulator steps on its own thread, at most a speed
+//! factor faster than real time and never further ahead than the runtime allows
+//! ([`Link::pace`]), and talks through the same messages a Pico would.
 
 use super::link::{Link, LinkEvent, LinkHealth};
 use mbot_firmware::protocol::Message;
@@ -19,8 +20,14 @@ const COVERAGE_CELL_M: f64 = 0.05;
 /// Truth poses go out at this rate of robot time (the course logs' TRUE_POSE runs at 100 Hz).
 const TRUTH_EVERY_TICKS: u64 = 2;
 
+/// The longest the simulator waits for the runtime to catch up (wall time): a runtime that hung
+/// leaves the robot to its firmware's watchdog, as on a real one.
+const PACE_WAIT_LIMIT: Duration = Duration::from_secs(2);
+
 struct Shared {
     now_us: AtomicI64,
+    /// Robot time the runtime lets the simulator run to, µs.
+    paced_until_us: AtomicI64,
     ticks: AtomicU64,
     scans: AtomicU64,
     stop: AtomicBool,
@@ -61,6 +68,7 @@ impl SimLink {
         let (ev_tx, ev_rx) = channel::<LinkEvent>();
         let shared = Arc::new(Shared {
             now_us: AtomicI64::new(0),
+            paced_until_us: AtomicI64::new(i64::MAX),
             ticks: AtomicU64::new(0),
             scans: AtomicU64::new(0),
             stop: AtomicBool::new(false),
@@ -101,9 +109,17 @@ fn run(
     speed: f64,
 ) {
     let period_s = 1.0 / sim.config().tick_hz / speed.max(1e-3);
-    let started = Instant::now();
+    // Wall time and ticks the rate limit counts from.
+    let (mut base, mut base_ticks) = (Instant::now(), 0u64);
     let mut ticks: u64 = 0;
     while !shared.stop.load(Ordering::Relaxed) {
+        let waiting_since = Instant::now();
+        while sim.time_us() >= shared.paced_until_us.load(Ordering::Relaxed)
+            && waiting_since.elapsed() < PACE_WAIT_LIMIT
+            && !shared.stop.load(Ordering::Relaxed)
+        {
+            std::thread::sleep(Duration::from_micros(100));
+        }
         while let Ok(msg) = commands.try_recv() {
             sim.send(&msg);
         }
@@ -139,10 +155,11 @@ fn run(
         shared
             .distance_m
             .store(sim.distance_m().to_bits(), Ordering::Relaxed);
-        // Pace to wall time; if the machine falls behind, carry on without sleeping.
-        let due = Duration::from_secs_f64(ticks as f64 * period_s);
-        if let Some(wait) = due.checked_sub(started.elapsed()) {
-            std::thread::sleep(wait);
+        // At most `speed` times real time; time lost waiting is not made up by running faster.
+        let due = Duration::from_secs_f64((ticks - base_ticks) as f64 * period_s);
+        match due.checked_sub(base.elapsed()) {
+            Some(wait) => std::thread::sleep(wait),
+            None => (base, base_ticks) = (Instant::now(), ticks),
         }
     }
 }
@@ -155,6 +172,12 @@ impl Link for SimLink {
 
     fn now_us(&self) -> i64 {
         self.shared.now_us.load(Ordering::Relaxed)
+    }
+
+    fn pace(&self, until_us: i64) {
+        self.shared
+            .paced_until_us
+            .store(until_us, Ordering::Relaxed);
     }
 
     fn initial_pose(&self) -> Pose2 {

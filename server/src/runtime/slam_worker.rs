@@ -56,6 +56,8 @@ pub struct SlamResult {
 #[derive(Default)]
 struct Slot {
     job: Option<SlamJob>,
+    /// End of the scan being processed, µs.
+    working_on_us: Option<i64>,
     commands: Vec<SlamCommand>,
     dropped: u64,
     stop: bool,
@@ -162,6 +164,14 @@ impl SlamWorker {
         }
     }
 
+    /// The end of the newest scan SLAM has been given and not finished (robot time, µs); `None`
+    /// when it is idle. A finished scan's result is already on the results channel.
+    pub fn pending_through_us(&self) -> Option<i64> {
+        let slot = self.slot.0.lock().ok()?;
+        let waiting = slot.job.as_ref().map(|j| j.scan.time_span_us().1);
+        waiting.or(slot.working_on_us)
+    }
+
     /// Queues a change to SLAM, applied before the next scan.
     pub fn command(&self, command: SlamCommand) {
         if let Ok(mut slot) = self.slot.0.lock() {
@@ -177,15 +187,6 @@ fn run(
     publishers: &Publishers,
     results: &Sender<SlamResult>,
 ) {
-    let publish_map = |engine: &Engine| {
-        let snapshot = Arc::new(MapSnapshot {
-            version: engine.version,
-            epoch: engine.epoch,
-            grid: engine.slam.map().clone(),
-        });
-        publishers.map.send_replace(Arc::clone(&snapshot));
-        snapshot
-    };
     loop {
         let (job, commands, dropped) = {
             let Ok(mut guard) = slot.0.lock() else { return };
@@ -198,6 +199,7 @@ fn run(
             if guard.stop {
                 return;
             }
+            guard.working_on_us = guard.job.as_ref().map(|j| j.scan.time_span_us().1);
             (
                 guard.job.take(),
                 std::mem::take(&mut guard.commands),
@@ -209,55 +211,79 @@ fn run(
             engine.apply(c);
         }
         if had_commands {
-            publish_map(&engine);
+            publish_map(&engine, publishers);
         }
         let Some(job) = job else { continue };
-        let started = Instant::now();
-        let truth = (!job.truth.is_empty()).then_some(job.truth.as_slice());
-        let Ok(estimate) = engine.slam.process(&job.scan, &job.odometry, truth) else {
-            // A scan SLAM cannot use (no truth in mapping-only mode, a gap in odometry) is skipped.
-            continue;
-        };
-        let update_ms = started.elapsed().as_secs_f64() * 1e3;
-        engine.pose = estimate.pose;
-        if engine.global && engine.slam.n_eff() > 0.5 * engine.slam.particles().len() as f64 {
-            engine.global = false;
+        let result = update(&mut engine, &job, dropped, publishers);
+        // The result goes out before the scan counts as finished (see `pending_through_us`).
+        let sent = result.is_none_or(|r| results.send(r).is_ok());
+        if let Ok(mut guard) = slot.0.lock() {
+            guard.working_on_us = None;
         }
-        let map = if engine.mode.updates_map() {
-            engine.version += 1;
-            publish_map(&engine)
-        } else {
-            publishers.map.borrow().clone()
-        };
-        let particles: Vec<[f32; 4]> = engine
-            .slam
-            .particles()
-            .iter()
-            .map(|p| {
-                [
-                    p.pose.x as f32,
-                    p.pose.y as f32,
-                    p.pose.theta as f32,
-                    p.log_weight.exp() as f32,
-                ]
-            })
-            .collect();
-        let count = particles.len();
-        publishers.particles.send_replace(Arc::new(particles));
-        let result = SlamResult {
-            estimate,
-            map,
-            n_eff: engine.slam.n_eff(),
-            particles: count,
-            update_ms,
-            mode: engine.mode,
-            dropped,
-            global: engine.global,
-        };
-        if results.send(result).is_err() {
+        if !sent {
             return;
         }
     }
+}
+
+/// Streams the engine's map and gives it back as a snapshot.
+fn publish_map(engine: &Engine, publishers: &Publishers) -> Arc<MapSnapshot> {
+    let snapshot = Arc::new(MapSnapshot {
+        version: engine.version,
+        epoch: engine.epoch,
+        grid: engine.slam.map().clone(),
+    });
+    publishers.map.send_replace(Arc::clone(&snapshot));
+    snapshot
+}
+
+/// One scan through SLAM; `None` for a scan SLAM cannot use (no truth in mapping-only mode, a
+/// gap in odometry), which is skipped.
+fn update(
+    engine: &mut Engine,
+    job: &SlamJob,
+    dropped: u64,
+    publishers: &Publishers,
+) -> Option<SlamResult> {
+    let started = Instant::now();
+    let truth = (!job.truth.is_empty()).then_some(job.truth.as_slice());
+    let estimate = engine.slam.process(&job.scan, &job.odometry, truth).ok()?;
+    let update_ms = started.elapsed().as_secs_f64() * 1e3;
+    engine.pose = estimate.pose;
+    if engine.global && engine.slam.n_eff() > 0.5 * engine.slam.particles().len() as f64 {
+        engine.global = false;
+    }
+    let map = if engine.mode.updates_map() {
+        engine.version += 1;
+        publish_map(engine, publishers)
+    } else {
+        publishers.map.borrow().clone()
+    };
+    let particles: Vec<[f32; 4]> = engine
+        .slam
+        .particles()
+        .iter()
+        .map(|p| {
+            [
+                p.pose.x as f32,
+                p.pose.y as f32,
+                p.pose.theta as f32,
+                p.log_weight.exp() as f32,
+            ]
+        })
+        .collect();
+    let count = particles.len();
+    publishers.particles.send_replace(Arc::new(particles));
+    Some(SlamResult {
+        estimate,
+        map,
+        n_eff: engine.slam.n_eff(),
+        particles: count,
+        update_ms,
+        mode: engine.mode,
+        dropped,
+        global: engine.global,
+    })
 }
 
 impl Drop for SlamWorker {

@@ -119,6 +119,9 @@ pub enum NavStatus {
     Blocked {
         /// The goal.
         goal: PoseDto,
+        /// The planner's code: `goal_in_collision` when the new map puts the goal itself too
+        /// close to a wall.
+        code: String,
         /// Why re-planning failed.
         reason: String,
     },
