@@ -5,6 +5,7 @@ mod api;
 mod cli;
 mod config;
 mod files;
+mod hw;
 mod plot;
 mod runtime;
 mod serve;
@@ -142,6 +143,9 @@ enum Command {
     /// A whole frontier exploration on the simulated robot, headless: state, coverage, time,
     /// distance, return error.
     Explore(cli::explore::ExploreCli),
+    /// The simulated MBot behind two pseudo-terminals that speak the Pico's and the RPLidar's
+    /// byte protocols, for `serve --serial DIR/pico --lidar DIR/lidar`.
+    Emulate(cli::emulate::EmulateCli),
     /// Many WebSocket clients on a `botlab serve` child: its CPU and memory, pose latency,
     /// map stream bytes against the course's bridge.
     WsBench {
@@ -220,6 +224,12 @@ struct ServeCli {
     /// The robot's configuration file (TOML); changed gains are saved back to it.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Drive the real robot: the Pico's serial port (`/dev/mbot_lcm` on the MBot's Pi).
+    #[arg(long, requires = "lidar", conflicts_with_all = ["speed", "world", "seed"])]
+    serial: Option<PathBuf>,
+    /// The RPLidar's serial port (`/dev/rplidar` or `/dev/ttyUSB0`), with `--serial`.
+    #[arg(long, requires = "serial")]
+    lidar: Option<PathBuf>,
 }
 
 impl Default for ServeCli {
@@ -232,6 +242,8 @@ impl Default for ServeCli {
             seed: 1,
             web_dir: None,
             config: None,
+            serial: None,
+            lidar: None,
         }
     }
 }
@@ -246,6 +258,7 @@ impl From<ServeCli> for serve::ServeArgs {
             seed: c.seed,
             web_dir: c.web_dir,
             config: c.config,
+            robot: c.serial.zip(c.lidar),
         }
     }
 }
@@ -338,6 +351,7 @@ fn main() -> ExitCode {
     let outcome = match args.command.unwrap_or(Command::Serve(ServeCli::default())) {
         Command::Serve(cli) => serve::run(cli.into()),
         Command::Explore(cli) => cli::explore::run(cli),
+        Command::Emulate(cli) => cli::emulate::run(cli),
         Command::WsBench {
             clients,
             seconds,

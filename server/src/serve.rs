@@ -4,6 +4,8 @@
 use crate::api::{self, AppState};
 use crate::config::RobotConfig;
 use crate::files::read_world;
+use crate::runtime::link::Link;
+use crate::runtime::serial_link::SerialLink;
 use crate::runtime::sim_link::SimLink;
 use crate::runtime::Runtime;
 use anyhow::{ensure, Context, Result};
@@ -21,6 +23,8 @@ pub struct ServeArgs {
     pub seed: u64,
     pub web_dir: Option<PathBuf>,
     pub config: Option<PathBuf>,
+    /// The real robot's Pico and lidar ports; the simulator without them.
+    pub robot: Option<(PathBuf, PathBuf)>,
 }
 
 /// Runs the server; returns when it was told to stop.
@@ -57,7 +61,7 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         // An uncalibrated simulated robot: give it the calibration its motors would have.
         config.firmware.calibration = config.sim.calibrated_firmware().calibration;
     }
-    let world = read_world(&args.world)?;
+
     let token = match (&args.token, args.bind.ip().is_loopback()) {
         (Some(t), _) => Some(t.clone()),
         (None, true) => None,
@@ -67,8 +71,16 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         .await
         .with_context(|| format!("cannot listen on {}", args.bind))?;
     let addr = listener.local_addr()?;
-    let link = SimLink::start(world, config.sim, config.firmware, args.speed);
-    let runtime = Runtime::start(Box::new(link), config.runtime.clone(), &config.firmware)?;
+    let link: Box<dyn Link> = match args.robot {
+        Some((pico, lidar)) => Box::new(SerialLink::start(pico, lidar)),
+        None => Box::new(SimLink::start(
+            read_world(&args.world)?,
+            config.sim,
+            config.firmware,
+            args.speed,
+        )),
+    };
+    let runtime = Runtime::start(link, config.runtime.clone(), &config.firmware)?;
     let state = Arc::new(AppState {
         runtime,
         token: token.clone(),

@@ -57,6 +57,11 @@ impl Lidar {
         }
     }
 
+    /// The beams of the rotation in progress, measured so far.
+    pub fn in_progress(&self) -> &[Beam] {
+        &self.current
+    }
+
     fn beam_time_us(&self, k: u64) -> i64 {
         let per_beam_s = 1.0 / (self.config.rate_hz * f64::from(self.config.beams_per_rotation));
         (k as f64 * per_beam_s * 1e6).round() as i64

@@ -220,7 +220,12 @@ impl Simulator {
         self.wheel_speed_radps
     }
 
-    /// The configuration.
+    /// The lidar beams of the rotation in progress (an emulated lidar streams them).
+    pub fn lidar_in_progress(&self) -> &[crate::scan::Beam] {
+        self.lidar.as_ref().map_or(&[], |l| l.in_progress())
+    }
+
+    /// Its configuration.
     pub fn config(&self) -> &SimConfig {
         &self.config
     }

@@ -2,6 +2,7 @@
 
 pub mod astar_test;
 pub mod calibrate;
+pub mod emulate;
 pub mod explore;
 pub mod movingai;
 pub mod odometry_test;

@@ -1,12 +1,15 @@
 //! Where the robot is: a [`Link`] carries commands to the robot's Pico and brings its telemetry
 //! and lidar scans back. The runtime does not know which link it has.
 
+use crate::hw::Device;
 use mbot_firmware::protocol::Message;
 use robot_core::geometry::Pose2;
 use robot_core::scan::{LidarScan, StampedPose};
 use robot_core::sim::ReachableArea;
 use serde::Serialize;
 use std::sync::mpsc::Receiver;
+use std::sync::Mutex;
+use std::time::Instant;
 
 /// What a link delivers.
 #[derive(Debug, Clone)]
@@ -17,6 +20,10 @@ pub enum LinkEvent {
     Scan(LidarScan),
     /// Where the robot really is (only a simulator knows).
     Truth(StampedPose),
+    /// A device came up (again). The Pico's link has already sent it a stop.
+    DeviceUp(Device),
+    /// A device went away or stopped sending, and why.
+    DeviceDown(Device, String),
 }
 
 /// How the link is doing, for the status and the dashboard.
@@ -24,16 +31,55 @@ pub enum LinkEvent {
 pub struct LinkHealth {
     /// `sim`, `serial` or `replay`.
     pub kind: &'static str,
-    /// Whether telemetry arrives.
+    /// Whether the Pico (or the simulator) is there.
     pub connected: bool,
-    /// Telemetry ticks per second of wall time (N times the robot's rate at `--speed N`).
+    /// Whether the lidar sends rotations.
+    pub lidar_connected: bool,
+    /// Telemetry ticks (odometry messages) per second of wall time (N times the robot's rate
+    /// at `--speed N`).
     pub telemetry_hz: f64,
     /// Lidar rotations per second of wall time.
     pub scan_hz: f64,
-    /// Frames dropped (bad checksums, garbage) since the start.
+    /// Pico frames dropped for a bad header or checksum, and lidar nodes out of range, since
+    /// the start.
     pub dropped_frames: u64,
+    /// Bytes skipped on both ports to find the next frame or node.
+    pub garbage_bytes: u64,
+    /// `botlab` (its controller telemetry arrives) or `stock`, once known.
+    pub firmware: Option<&'static str>,
+    /// What the lidar said about itself.
+    pub lidar: Option<String>,
     /// The last problem, if any.
     pub last_error: Option<String>,
+}
+
+/// Rates from counters, measured over windows of at least a second of wall time.
+#[derive(Debug)]
+pub struct RateMeter {
+    mark: Mutex<(Instant, [u64; 2], [f64; 2])>,
+}
+
+impl Default for RateMeter {
+    fn default() -> Self {
+        RateMeter {
+            mark: Mutex::new((Instant::now(), [0; 2], [0.0; 2])),
+        }
+    }
+}
+
+impl RateMeter {
+    /// The rates of two counters: the last full window's.
+    pub fn rates(&self, counts: [u64; 2]) -> [f64; 2] {
+        let Ok(mut mark) = self.mark.lock() else {
+            return [0.0; 2];
+        };
+        let wall_s = mark.0.elapsed().as_secs_f64();
+        if wall_s >= 1.0 {
+            let per_s = |k: usize| counts[k].saturating_sub(mark.1[k]) as f64 / wall_s;
+            *mark = (Instant::now(), counts, [per_s(0), per_s(1)]);
+        }
+        mark.2
+    }
 }
 
 /// A connection to a robot.

@@ -4,6 +4,7 @@
 
 pub mod link;
 pub mod navigation;
+pub mod serial_link;
 pub mod sim_link;
 pub mod slam_worker;
 pub mod state;
@@ -329,6 +330,7 @@ impl Runtime {
             latest_map: None,
             slam_status: SlamStatus::default(),
             estop: false,
+            down: Vec::new(),
             teleop: None,
             last_sync_us: None,
             next_control_us: None,
@@ -407,6 +409,8 @@ struct RobotLoop {
     latest_map: Option<Arc<MapSnapshot>>,
     slam_status: SlamStatus,
     estop: bool,
+    /// Devices of the link that are down, and why: the autonomy waits for them.
+    down: Vec<(crate::hw::Device, String)>,
     /// The teleop command and when it came (wall time: the deadman is about the client).
     teleop: Option<(BodyCommand, Instant)>,
     last_sync_us: Option<i64>,
@@ -519,6 +523,18 @@ impl RobotLoop {
             .pending_through_us()
             .map_or(i64::MAX, |t| t.saturating_add(SLAM_LAG_US));
         control.min(slam)
+    }
+
+    /// Why the autonomy waits, if it does.
+    fn paused(&self) -> Option<String> {
+        (!self.down.is_empty()).then(|| {
+            let what: Vec<String> = self
+                .down
+                .iter()
+                .map(|(d, why)| format!("{} down: {why}", d.name()))
+                .collect();
+            what.join("; ")
+        })
     }
 
     /// Answers a request once the status has been published.
@@ -639,11 +655,27 @@ impl RobotLoop {
             }
             Request::SetPid(settings, reply) => {
                 let settings = *settings;
-                let result = settings
-                    .firmware
-                    .validate()
-                    .and_then(|()| validate_motion(&settings.motion))
-                    .map_err(|m| RuntimeError::new(ErrorKind::BadRequest, "invalid_gains", m))
+                let stock = self.link.health().firmware == Some("stock");
+                let result = if stock && settings.firmware != self.pid.borrow().firmware {
+                    Err(RuntimeError::new(
+                        ErrorKind::Conflict,
+                        "stock_firmware",
+                        "the stock firmware has no gain topics (its loop is open): only the path follower's settings can change",
+                    ))
+                } else {
+                    Ok(())
+                };
+                let result = result
+                    .and_then(|()| {
+                        settings.firmware.validate().map_err(|m| {
+                            RuntimeError::new(ErrorKind::BadRequest, "invalid_gains", m)
+                        })
+                    })
+                    .and_then(|()| {
+                        validate_motion(&settings.motion).map_err(|m| {
+                            RuntimeError::new(ErrorKind::BadRequest, "invalid_gains", m)
+                        })
+                    })
                     .map(|()| {
                         self.link
                             .send(Message::Gains(settings.firmware.to_message()));
@@ -789,6 +821,16 @@ impl RobotLoop {
                 self.truth.push(t);
                 trim(&mut self.truth, t.time_us);
             }
+            LinkEvent::DeviceDown(device, reason) => {
+                self.down.retain(|(d, _)| *d != device);
+                self.down.push((device, reason));
+                self.stop_motors();
+                self.publish_status(true);
+            }
+            LinkEvent::DeviceUp(device) => {
+                self.down.retain(|(d, _)| *d != device);
+                self.publish_status(true);
+            }
         }
     }
 
@@ -874,7 +916,7 @@ impl RobotLoop {
             self.teleop = None;
             self.send_body(BodyCommand::ZERO);
         }
-        if self.estop {
+        if self.estop || !self.down.is_empty() {
             self.stop_motors();
         } else if let Some((cmd, _)) = self.teleop {
             self.send_body(cmd);
@@ -1042,6 +1084,7 @@ impl RobotLoop {
             navigation: self.nav.status().clone(),
             exploration: self.exploration_status(),
             estop: self.estop,
+            paused: self.paused(),
             teleop: self.teleop.is_some(),
             control_hz,
             contacts: self.link.contacts(),

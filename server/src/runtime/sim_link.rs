@@ -2,7 +2,7 @@
 //! factor faster than real time and never further ahead than the runtime allows
 //! ([`Link::pace`]), and talks through the same messages a Pico would.
 
-use super::link::{Link, LinkEvent, LinkHealth};
+use super::link::{Link, LinkEvent, LinkHealth, RateMeter};
 use mbot_firmware::protocol::Message;
 use mbot_firmware::FirmwareConfig;
 use robot_core::geometry::Pose2;
@@ -10,7 +10,7 @@ use robot_core::scan::StampedPose;
 use robot_core::sim::{ReachableArea, SimConfig, Simulator, WorldFile};
 use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -36,14 +36,6 @@ struct Shared {
     distance_m: AtomicU64,
 }
 
-struct RateMark {
-    at: Instant,
-    ticks: u64,
-    scans: u64,
-    telemetry_hz: f64,
-    scan_hz: f64,
-}
-
 /// The simulator behind a link.
 pub struct SimLink {
     commands: Sender<Message>,
@@ -52,8 +44,7 @@ pub struct SimLink {
     start: Pose2,
     reachable: Option<ReachableArea>,
     thread: Option<JoinHandle<()>>,
-    /// Wall time, ticks and scans at the last rate measurement, and the rates then.
-    rate_mark: Mutex<RateMark>,
+    rates: RateMeter,
 }
 
 impl SimLink {
@@ -90,13 +81,7 @@ impl SimLink {
             start,
             reachable,
             thread,
-            rate_mark: Mutex::new(RateMark {
-                at: Instant::now(),
-                ticks: 0,
-                scans: 0,
-                telemetry_hz: 0.0,
-                scan_hz: 0.0,
-            }),
+            rates: RateMeter::default(),
         }
     }
 }
@@ -188,25 +173,15 @@ impl Link for SimLink {
         let ticks = self.shared.ticks.load(Ordering::Relaxed);
         let scans = self.shared.scans.load(Ordering::Relaxed);
         // Rates per second of wall time: at --speed N they are N times the robot's own.
-        let (telemetry_hz, scan_hz) = match self.rate_mark.lock() {
-            Ok(mut mark) => {
-                let wall_s = mark.at.elapsed().as_secs_f64();
-                if wall_s >= 1.0 {
-                    mark.telemetry_hz = (ticks - mark.ticks) as f64 / wall_s;
-                    mark.scan_hz = (scans - mark.scans) as f64 / wall_s;
-                    (mark.at, mark.ticks, mark.scans) = (Instant::now(), ticks, scans);
-                }
-                (mark.telemetry_hz, mark.scan_hz)
-            }
-            Err(_) => (0.0, 0.0),
-        };
+        let [telemetry_hz, scan_hz] = self.rates.rates([ticks, scans]);
         LinkHealth {
             kind: "sim",
             connected: ticks > 0,
+            lidar_connected: scans > 0,
             telemetry_hz,
             scan_hz,
-            dropped_frames: 0,
-            last_error: None,
+            firmware: Some("botlab"),
+            ..LinkHealth::default()
         }
     }
 

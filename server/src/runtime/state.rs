@@ -172,6 +172,8 @@ pub struct Status {
     pub exploration: ExplorationStatus,
     /// Emergency stop engaged.
     pub estop: bool,
+    /// Why the autonomy is paused: a device of the link is down (the robot is stopped).
+    pub paused: Option<String>,
     /// Teleop in control.
     pub teleop: bool,
     /// Control steps per second of wall time.
