@@ -90,7 +90,10 @@ fn event(value: serde_json::Value) {
 
 /// Makes a pseudo-terminal and points `link` at its device side.
 fn plug(link: &Path) -> Result<Port> {
-    let (master, device) = TTYPort::pair().context("cannot make a pseudo-terminal")?;
+    let (mut master, device) = TTYPort::pair().context("cannot make a pseudo-terminal")?;
+    // Writes never wait: with nobody reading, the terminal's buffer fills and bytes are lost,
+    // as on a USB port nobody has open; the simulation keeps real time.
+    master.set_timeout(Duration::ZERO)?;
     let name = device
         .name()
         .context("the pseudo-terminal has no device name")?;

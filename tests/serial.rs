@@ -1,0 +1,330 @@
+//! System tests of the real-robot link: `botlab serve --serial --lidar` against `botlab
+//! emulate`, the simulated MBot behind two pseudo-terminals that speak the Pico's and the
+//! RPLidar's byte protocols. Both are the real binary, as separate processes.
+
+#[path = "support/mod.rs"]
+#[allow(dead_code)]
+mod support;
+
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Write};
+use std::path::PathBuf;
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{channel, Receiver};
+use std::time::{Duration, Instant};
+use support::Server;
+
+/// A running `botlab emulate`: commands in on stdin, JSON events out.
+struct Emulator {
+    child: Child,
+    stdin: ChildStdin,
+    events: Receiver<Value>,
+    pico: PathBuf,
+    lidar: PathBuf,
+    _dir: TempDir,
+}
+
+/// A directory removed when dropped.
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+impl Emulator {
+    fn start(extra: &[&str]) -> Emulator {
+        let dir = std::env::temp_dir().join(format!(
+            "botlab-serial-{}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos())
+        ));
+        let mut child = Command::new(env!("CARGO_BIN_EXE_botlab"))
+            .arg("emulate")
+            .arg("--dir")
+            .arg(&dir)
+            .args(extra)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("botlab emulate starts");
+        let stdin = child.stdin.take().expect("stdin is piped");
+        let stdout = child.stdout.take().expect("stdout is piped");
+        let (tx, events) = channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                let Ok(v) = serde_json::from_str::<Value>(&line) else {
+                    continue;
+                };
+                if tx.send(v).is_err() {
+                    break;
+                }
+            }
+        });
+        let first = events
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the emulator prints its ports");
+        let path = |k: &str| PathBuf::from(first[k].as_str().expect("a port path"));
+        Emulator {
+            pico: path("pico"),
+            lidar: path("lidar"),
+            child,
+            stdin,
+            events,
+            _dir: TempDir(dir),
+        }
+    }
+
+    fn send(&mut self, command: &str) {
+        writeln!(self.stdin, "{command}").expect("the emulator reads commands");
+        self.stdin.flush().expect("flush");
+    }
+
+    /// The next event that `matches`, within `limit`.
+    fn event(&mut self, limit: Duration, matches: impl Fn(&Value) -> bool) -> Value {
+        let deadline = Instant::now() + limit;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.events.recv_timeout(left) {
+                Ok(v) if matches(&v) => return v,
+                Ok(_) => {}
+                Err(e) => panic!("no such event from the emulator within {limit:?}: {e}"),
+            }
+        }
+    }
+
+    /// The emulator's status: the true pose, wheel speeds, commands and their latency.
+    fn status(&mut self) -> Value {
+        self.send("status");
+        self.event(Duration::from_secs(5), |v| v["event"] == "status")
+    }
+
+    /// `botlab serve` on this emulator's ports.
+    fn serve(&self) -> Server {
+        Server::with_args(&[
+            "--bind",
+            "127.0.0.1:0",
+            "--serial",
+            self.pico.to_str().expect("a UTF-8 path"),
+            "--lidar",
+            self.lidar.to_str().expect("a UTF-8 path"),
+        ])
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn num(v: &Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN)
+}
+
+/// Both devices up and SLAM running on the lidar's scans.
+async fn ready(server: &Server) -> Value {
+    server
+        .wait_for(
+            "both ports up and SLAM running",
+            Duration::from_secs(20),
+            |s| {
+                s["link"]["connected"] == true
+                    && s["link"]["lidar_connected"] == true
+                    && s["slam"]["scans"].as_u64().unwrap_or(0) >= 5
+            },
+        )
+        .await
+}
+
+/// The maze's start, where the map frame's origin is on the real robot.
+const START: (f64, f64) = (0.305, 0.305);
+
+/// Drives 0.6 m ahead and checks the emulated robot really got there.
+async fn drive_to_a_goal(server: &Server, emulator: &mut Emulator) {
+    server.goal(0.6, 0.0).await.assert_ok();
+    let s = server
+        .wait_for("the goal to be reached", Duration::from_secs(30), |s| {
+            s["navigation"]["state"] != "following"
+        })
+        .await;
+    assert_eq!(s["navigation"]["state"], "reached", "{}", s["navigation"]);
+    let truth = emulator.status();
+    let (x, y) = (num(&truth["pose"]["x"]), num(&truth["pose"]["y"]));
+    let off = (x - (START.0 + 0.6)).hypot(y - START.1);
+    assert!(
+        off < 0.1,
+        "the emulated robot is at ({x:.3}, {y:.3}), {off:.3} m off"
+    );
+    assert_eq!(truth["contacts"], 0);
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn the_server_drives_the_emulated_robot_to_a_goal_through_both_ports() {
+    let mut emulator = Emulator::start(&[]);
+    let server = emulator.serve();
+    // The first thing the Pico hears from a new connection is a stop.
+    let first = emulator.event(Duration::from_secs(10), |v| v["event"] == "first_message");
+    assert_eq!(first["message"]["topic"], "MBOT_VEL_CMD", "{first}");
+    assert_eq!(num(&first["message"]["vx"]), 0.0);
+    ready(&server).await;
+    // Rates are measured over a second.
+    let s = server
+        .wait_for("the telemetry rate", Duration::from_secs(3), |s| {
+            num(&s["link"]["telemetry_hz"]) > 0.0
+        })
+        .await;
+    assert_eq!(s["link"]["kind"], "serial");
+    assert_eq!(s["link"]["firmware"], "botlab");
+    assert!(
+        s["link"]["lidar"]
+            .as_str()
+            .is_some_and(|l| l.contains("RPLidar")),
+        "{}",
+        s["link"]
+    );
+    let hz = num(&s["link"]["telemetry_hz"]);
+    assert!((150.0..=300.0).contains(&hz), "telemetry at {hz} Hz");
+    drive_to_a_goal(&server, &mut emulator).await;
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn the_stock_firmware_drives_open_loop_and_refuses_gain_changes() {
+    let mut emulator = Emulator::start(&["--stock"]);
+    let server = emulator.serve();
+    ready(&server).await;
+    server
+        .wait_for("the firmware to be known", Duration::from_secs(5), |s| {
+            s["link"]["firmware"] == "stock"
+        })
+        .await;
+    let pid = server.get("/api/pid").await.json();
+    let mut changed = pid.clone();
+    changed["firmware"]["wheel"]["kp"] = serde_json::json!(0.5);
+    let r = server.put("/api/pid", &changed.to_string()).await;
+    assert_eq!(r.status, 409, "{}", r.text());
+    assert_eq!(r.error_code(), "stock_firmware");
+    drive_to_a_goal(&server, &mut emulator).await;
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn unplugging_the_pico_pauses_the_autonomy_and_reconnecting_sends_a_stop_first() {
+    let mut emulator = Emulator::start(&[]);
+    let server = emulator.serve();
+    ready(&server).await;
+    emulator.event(Duration::from_secs(5), |v| v["event"] == "first_message");
+    emulator.send("unplug pico");
+    let s = server
+        .wait_for("the link to go down", Duration::from_secs(2), |s| {
+            s["link"]["connected"] == false
+        })
+        .await;
+    assert!(
+        s["paused"].as_str().is_some_and(|p| p.contains("pico")),
+        "{}",
+        s["paused"]
+    );
+    emulator.send("plug pico");
+    let first = emulator.event(Duration::from_secs(5), |v| v["event"] == "first_message");
+    assert_eq!(first["message"]["topic"], "MBOT_VEL_CMD", "{first}");
+    assert_eq!(num(&first["message"]["vx"]), 0.0);
+    assert_eq!(num(&first["message"]["wz"]), 0.0);
+    let s = server
+        .wait_for("the link to come back", Duration::from_secs(5), |s| {
+            s["link"]["connected"] == true && s["paused"].is_null()
+        })
+        .await;
+    assert!(num(&s["link"]["telemetry_hz"]) >= 0.0);
+    drive_to_a_goal(&server, &mut emulator).await;
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn garbage_and_corrupted_frames_are_counted_and_skipped_without_losing_the_streams() {
+    let mut emulator = Emulator::start(&[]);
+    let server = emulator.serve();
+    let before = ready(&server).await;
+    emulator.send("garbage pico 600");
+    emulator.send("corrupt pico 25");
+    emulator.send("garbage lidar 400");
+    let scans = before["slam"]["scans"].as_u64().unwrap_or(0);
+    let s = server
+        .wait_for("the damage to be counted", Duration::from_secs(5), |s| {
+            s["link"]["dropped_frames"].as_u64().unwrap_or(0) >= 25
+                && s["link"]["garbage_bytes"].as_u64().unwrap_or(0) >= 600
+        })
+        .await;
+    // Both streams go on.
+    let s = server
+        .wait_for(
+            "scans and telemetry to go on",
+            Duration::from_secs(5),
+            |later| {
+                later["slam"]["scans"].as_u64().unwrap_or(0) > scans + 8
+                    && later["time_s"].as_f64() > s["time_s"].as_f64()
+            },
+        )
+        .await;
+    assert_eq!(s["link"]["connected"], true);
+    assert_eq!(s["link"]["lidar_connected"], true);
+    drive_to_a_goal(&server, &mut emulator).await;
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn a_lidar_that_stops_sending_is_reported_within_a_second_and_recovers() {
+    let mut emulator = Emulator::start(&[]);
+    let server = emulator.serve();
+    ready(&server).await;
+    emulator.send("silence lidar");
+    let silenced = Instant::now();
+    let s = server
+        .wait_for("the lidar to be reported", Duration::from_secs(1), |s| {
+            s["link"]["lidar_connected"] == false
+        })
+        .await;
+    assert!(silenced.elapsed() <= Duration::from_secs(1));
+    assert!(
+        s["paused"].as_str().is_some_and(|p| p.contains("lidar")),
+        "{}",
+        s["paused"]
+    );
+    emulator.send("resume lidar");
+    server
+        .wait_for("the lidar to be restarted", Duration::from_secs(5), |s| {
+            s["link"]["lidar_connected"] == true && s["paused"].is_null()
+        })
+        .await;
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn the_emulated_pico_stops_the_motors_when_the_server_dies() {
+    let mut emulator = Emulator::start(&[]);
+    let mut server = emulator.serve();
+    ready(&server).await;
+    server.goal(0.6, 0.0).await.assert_ok();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while num(&emulator.status()["wheel_speeds_radps"][0]).abs() < 2.0 {
+        assert!(Instant::now() < deadline, "the robot never drove");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let pid = server.pid();
+    let killed = Command::new("kill")
+        .args(["-KILL", &pid.to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(killed.success());
+    assert!(server.wait_timeout(Duration::from_secs(2)).is_some());
+    // The firmware's 250 ms command timeout, and the wheels' spin-down.
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let s = emulator.status();
+    let speeds = &s["wheel_speeds_radps"];
+    assert!(
+        num(&speeds[0]).abs() < 0.5 && num(&speeds[1]).abs() < 0.5,
+        "the wheels still turn: {speeds}"
+    );
+}
