@@ -159,6 +159,16 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The serial link end to end: `serve --serial --lidar` on an `emulate` child; command
+    /// latency to the Pico's tick, telemetry throughput at 220 Hz, the server's CPU.
+    LinkBench {
+        /// How long to measure, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Time particle filter updates on a real scan and map.
     PfBench {
         /// Particle counts, comma-separated.
@@ -357,6 +367,7 @@ fn main() -> ExitCode {
             seconds,
             json,
         } => cli::ws_bench::run(clients, seconds, json),
+        Command::LinkBench { seconds, json } => cli::link_bench::run(seconds, json),
         Command::AstarTest { dir, repeats, json } => cli::astar_test::run(&dir, repeats, json),
         Command::Movingai { map, scen, json } => cli::movingai::run(&map, &scen, json),
         Command::Slam {

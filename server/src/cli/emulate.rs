@@ -69,8 +69,11 @@ struct State {
     scanning: bool,
     /// The test's `silence lidar`: the lidar stops sending.
     silenced: bool,
-    /// Velocity commands applied, and their latency from the sender's stamp, µs.
+    /// Latency of each velocity command from the sender's stamp to the tick that applies it,
+    /// µs.
     latencies_us: Vec<i64>,
+    /// …and to its arrival, decoded: the transport's share, µs.
+    arrivals_us: Vec<i64>,
     /// The simulator's last status line, for `status`.
     last_status: Option<serde_json::Value>,
     quit: bool,
@@ -220,7 +223,7 @@ fn pico_reader(shared: &Shared, to_sim: &Sender<Message>, stock: bool) {
                 event(json!({"event": "first_message", "device": "pico", "message": describe(&msg)}));
             }
             if let Message::VelCmd(v) = msg {
-                s.latencies_us.push(unix_us() - v.utime);
+                s.arrivals_us.push(unix_us() - v.utime);
             }
             drop(s);
             let _ = to_sim.send(msg);
@@ -338,6 +341,9 @@ fn simulate(mut sim: Simulator, shared: &Shared, commands: &Receiver<Message>, s
     while !lock(shared).quit {
         while let Ok(msg) = commands.try_recv() {
             sim.send(&msg);
+            if let Message::VelCmd(v) = msg {
+                lock(shared).latencies_us.push(unix_us() - v.utime);
+            }
         }
         let out = sim.step();
         let mut bytes = Vec::with_capacity(512);
@@ -404,17 +410,24 @@ fn simulate(mut sim: Simulator, shared: &Shared, commands: &Receiver<Message>, s
 
 fn status_of(sim: &Simulator, s: &State) -> serde_json::Value {
     let pose = sim.true_pose();
-    let mut latencies = s.latencies_us.clone();
-    latencies.sort_unstable();
-    let median = latencies.get(latencies.len() / 2).copied();
+    let quantiles = |values: &[i64]| {
+        let mut v = values.to_vec();
+        v.sort_unstable();
+        let at = |q: f64| {
+            v.get(((v.len() as f64 * q) as usize).min(v.len().saturating_sub(1)))
+                .copied()
+        };
+        json!({"median": at(0.5), "p99": at(0.99), "max": v.last()})
+    };
     json!({
         "event": "status",
         "time_s": sim.time_us() as f64 * 1e-6,
         "pose": {"x": pose.x, "y": pose.y, "theta": pose.theta},
         "wheel_speeds_radps": sim.wheel_speeds_radps(),
         "contacts": sim.contacts(),
-        "commands": latencies.len(),
-        "latency_us": {"median": median, "max": latencies.last()},
+        "commands": s.latencies_us.len(),
+        "latency_us": quantiles(&s.latencies_us),
+        "transport_us": quantiles(&s.arrivals_us),
         "scanning": s.scanning,
         "pico_plugged": s.pico.port.is_some(),
         "lidar_plugged": s.lidar.port.is_some(),

@@ -4,15 +4,15 @@
 //! stream's bytes per client — against the course's bridge, which sends the whole map as base64
 //! JSON every 250 ms.
 
+use super::{cpu_seconds, http_request, ChildGuard};
 use anyhow::{bail, Context, Result};
 use futures_util::StreamExt;
 use robot_core::eval::Summary;
 use serde::Serialize;
 use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
 
 #[derive(Serialize)]
@@ -46,37 +46,10 @@ struct Tally {
     map_cells: usize,
 }
 
-struct ServerGuard(Child);
-
-impl Drop for ServerGuard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 fn wall_us() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_micros() as u64)
-}
-
-/// CPU seconds (user + system) of a process, from /proc.
-fn cpu_seconds(pid: u32) -> Result<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"))?;
-    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
-    let rest = stat
-        .rsplit_once(')')
-        .map(|(_, r)| r)
-        .context("unexpected /proc stat")?;
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = fields.get(11).and_then(|v| v.parse().ok()).unwrap_or(0.0)
-        + fields
-            .get(12)
-            .and_then(|v| v.parse::<f64>().ok())
-            .unwrap_or(0.0);
-    // USER_HZ is 100 on Linux.
-    Ok(ticks / 100.0)
 }
 
 fn rss_mb(pid: u32, field: &str) -> f64 {
@@ -90,18 +63,6 @@ fn rss_mb(pid: u32, field: &str) -> f64 {
             })
         })
         .map_or(0.0, |kb| kb / 1024.0)
-}
-
-async fn post(addr: &str, path: &str, body: &str) -> Result<String> {
-    let mut stream = tokio::net::TcpStream::connect(addr).await?;
-    let request = format!(
-        "POST {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    );
-    stream.write_all(request.as_bytes()).await?;
-    let mut response = String::new();
-    stream.read_to_string(&mut response).await?;
-    Ok(response)
 }
 
 async fn client(url: String, tally: Arc<Mutex<Tally>>, until: Instant) -> Result<()> {
@@ -164,7 +125,7 @@ pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
         .context("cannot start botlab serve")?;
     let stdout = child.stdout.take().context("no stdout")?;
     let pid = child.id();
-    let _guard = ServerGuard(child);
+    let _guard = ChildGuard(child);
     let mut first = String::new();
     BufReader::new(stdout).read_line(&mut first)?;
     let Some(addr) = first
@@ -182,7 +143,7 @@ pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
     let (cpu, wall) = runtime.block_on(async {
         // Let SLAM build the first map, then drive across the maze while everyone watches.
         tokio::time::sleep(Duration::from_secs(2)).await;
-        post(&addr, "/api/goal", r#"{"x":2.745,"y":2.135}"#).await?;
+        http_request(&addr, "POST", "/api/goal", r#"{"x":2.745,"y":2.135}"#).await?;
         let until = Instant::now() + Duration::from_secs_f64(seconds);
         let cpu0 = cpu_seconds(pid)?;
         let t0 = Instant::now();

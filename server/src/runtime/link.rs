@@ -45,6 +45,9 @@ pub struct LinkHealth {
     pub dropped_frames: u64,
     /// Bytes skipped on both ports to find the next frame or node.
     pub garbage_bytes: u64,
+    /// Frames decoded from the Pico's port since the start (0 on the simulator, which sends
+    /// no bytes).
+    pub frames: u64,
     /// `botlab` (its controller telemetry arrives) or `stock`, once known.
     pub firmware: Option<&'static str>,
     /// What the lidar said about itself.

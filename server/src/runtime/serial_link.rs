@@ -75,6 +75,7 @@ impl Link for SerialLink {
             scan_hz,
             dropped_frames: pico.corrupt_frames + lidar.corrupt_frames,
             garbage_bytes: pico.garbage_bytes + lidar.garbage_bytes,
+            frames: pico.frames,
             firmware: pico.firmware,
             lidar: lidar.identity,
             last_error: pico
