@@ -302,6 +302,36 @@ async fn a_lidar_that_stops_sending_is_reported_within_a_second_and_recovers() {
 }
 
 #[tokio::test(flavor = "current_thread")]
+async fn a_stalled_lidar_motor_is_reported_and_the_lidar_restarted() {
+    let mut emulator = Emulator::start(&[]);
+    let server = emulator.serve();
+    ready(&server).await;
+    emulator.send("stall lidar");
+    let s = server
+        .wait_for("the stall to be reported", Duration::from_secs(3), |s| {
+            s["link"]["lidar_connected"] == false
+        })
+        .await;
+    assert!(
+        s["paused"].as_str().is_some_and(|p| p.contains("motor")),
+        "{}",
+        s["paused"]
+    );
+    emulator.send("resume lidar");
+    let s = server
+        .wait_for("the lidar to be restarted", Duration::from_secs(5), |s| {
+            s["link"]["lidar_connected"] == true && s["paused"].is_null()
+        })
+        .await;
+    let scans = s["slam"]["scans"].as_u64().unwrap_or(0);
+    server
+        .wait_for("scans to flow again", Duration::from_secs(3), |s| {
+            s["slam"]["scans"].as_u64().unwrap_or(0) > scans + 3
+        })
+        .await;
+}
+
+#[tokio::test(flavor = "current_thread")]
 async fn the_emulated_pico_stops_the_motors_when_the_server_dies() {
     let mut emulator = Emulator::start(&[]);
     let mut server = emulator.serve();

@@ -37,6 +37,27 @@ export function describeConnection(c, nowMs, statusAgeMs) {
 }
 
 /**
+ * The words for the link's health: which devices are up, their rates, what was dropped, and
+ * why the autonomy waits.
+ * @param {import('./types.js').LinkStatus} l
+ * @param {number} controlHz
+ * @param {string | null | undefined} paused
+ * @returns {{text: string, bad: boolean}}
+ */
+export function describeLink(l, controlHz, paused) {
+  const devices = l.kind === 'serial'
+    ? `pico ${l.connected ? 'up' : 'DOWN'}${l.firmware ? ` (${l.firmware} firmware)` : ''}, lidar ${l.lidar_connected ? 'up' : 'DOWN'}`
+    : `link ${l.connected ? 'up' : 'DOWN'}`;
+  const damage = [
+    l.dropped_frames ? `${l.dropped_frames} bad frames` : '',
+    l.garbage_bytes ? `${l.garbage_bytes} garbage bytes` : '',
+  ].filter(Boolean).join(', ');
+  const text = `${l.kind} ${devices}: telemetry ${fmt(l.telemetry_hz, 0)} Hz, scans ${fmt(l.scan_hz, 0)} Hz, control ${fmt(controlHz, 0)} Hz` +
+    (damage ? ` · ${damage}` : '') + (paused ? ` · PAUSED, ${paused}` : l.last_error ? ` · ${l.last_error}` : '');
+  return { text, bad: !l.connected || !l.lidar_connected || !!paused || !!l.last_error };
+}
+
+/**
  * @param {App} app
  * @returns {{render: (nowMs: number) => void}}
  */
@@ -70,10 +91,9 @@ export function setupStatusBar(app) {
     conn.classList.toggle('bad', c.state !== 'open');
     const s = state.status;
     if (s) {
-      const l = s.link;
-      setText(link, `${l.kind} link ${l.connected ? 'up' : 'DOWN'}: telemetry ${fmt(l.telemetry_hz, 0)} Hz, scans ${fmt(l.scan_hz, 0)} Hz, control ${fmt(s.control_hz, 0)} Hz` +
-        (l.dropped_frames ? ` · ${l.dropped_frames} dropped` : '') + (l.last_error ? ` · ${l.last_error}` : ''));
-      link.classList.toggle('bad', !l.connected || !!l.last_error);
+      const l = describeLink(s.link, s.control_hz, s.paused);
+      setText(link, l.text);
+      link.classList.toggle('bad', l.bad);
       setText(slam, `SLAM ${s.slam.mode}, N_eff ${fmt(s.slam.n_eff, 0)}/${s.slam.particles}, ${fmt(s.slam.update_ms, 1)} ms`);
       setText(time, `t ${fmt(s.time_s, 1)} s`);
     }

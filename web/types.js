@@ -9,10 +9,15 @@
 /**
  * @typedef {object} LinkStatus
  * @property {'sim' | 'serial' | 'replay'} kind
- * @property {boolean} connected
+ * @property {boolean} connected the Pico (or the simulator)
+ * @property {boolean} lidar_connected
  * @property {number} telemetry_hz
  * @property {number} scan_hz
- * @property {number} dropped_frames
+ * @property {number} dropped_frames bad Pico frames and lidar nodes
+ * @property {number} garbage_bytes
+ * @property {number} frames
+ * @property {'botlab' | 'stock' | null} firmware
+ * @property {string | null} lidar what the lidar said about itself
  * @property {string | null} last_error
  */
 
@@ -74,6 +79,7 @@
  * @property {Navigation} navigation
  * @property {ExplorationStatus} exploration
  * @property {boolean} estop
+ * @property {string | null} paused why the autonomy waits (a device of the link is down)
  * @property {boolean} teleop
  * @property {number} control_hz
  * @property {number | null} contacts

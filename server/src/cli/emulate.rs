@@ -6,7 +6,8 @@
 //!
 //! It prints one JSON line with the two paths, then a JSON line per event. Lines on stdin
 //! change it: `unplug pico|lidar`, `plug pico|lidar`, `garbage pico|lidar N` (N random bytes
-//! between frames), `corrupt pico N` (the next N frames with a bad checksum), `silence lidar`,
+//! between frames), `corrupt pico N` (the next N frames with a bad checksum), `silence lidar`
+//! (it stops sending), `stall lidar` (its motor stops: nodes keep coming, rotations do not),
 //! `resume lidar`, `status`, `quit`.
 
 use crate::files::read_world;
@@ -69,6 +70,8 @@ struct State {
     scanning: bool,
     /// The test's `silence lidar`: the lidar stops sending.
     silenced: bool,
+    /// `stall lidar`: the motor stops, the head keeps measuring in one direction.
+    stalled: bool,
     /// Latency of each velocity command from the sender's stamp to the tick that applies it,
     /// µs.
     latencies_us: Vec<i64>,
@@ -390,9 +393,16 @@ fn simulate(mut sim: Simulator, shared: &Shared, commands: &Receiver<Message>, s
         );
         beams_sent = current.len();
         if s.scanning && !s.silenced {
+            let stalled = s.stalled;
             let bytes: Vec<u8> = nodes
                 .iter()
-                .flat_map(|(k, b)| Node::from_beam(b, *k == 0).encode())
+                .flat_map(|(k, b)| {
+                    let mut node = Node::from_beam(b, *k == 0);
+                    if stalled {
+                        (node.start, node.angle_deg) = (false, 0.0);
+                    }
+                    node.encode()
+                })
                 .collect();
             write_to(&mut s.lidar, &bytes, &mut rng);
         }
@@ -493,7 +503,11 @@ fn apply(shared: &Shared, links: &(PathBuf, PathBuf), words: &[&str]) -> Result<
             lock(shared).pico.corrupt += n;
         }
         ["silence", "lidar"] => lock(shared).silenced = true,
-        ["resume", "lidar"] => lock(shared).silenced = false,
+        ["stall", "lidar"] => lock(shared).stalled = true,
+        ["resume", "lidar"] => {
+            let mut s = lock(shared);
+            (s.silenced, s.stalled) = (false, false);
+        }
         [] => {}
         other => bail!("unknown command {:?}", other.join(" ")),
     }

@@ -4,13 +4,27 @@
 import { describe, it } from 'node:test';
 import assert from 'node:assert/strict';
 import { describeNavigation } from '../../../web/navpanel.js';
-import { describeConnection } from '../../../web/statusbar.js';
+import { describeConnection, describeLink } from '../../../web/statusbar.js';
 import { explorationFacts } from '../../../web/explorepanel.js';
 import { RateMeter } from '../../../web/rates.js';
 import { yRange } from '../../../web/plots.js';
 import { heatColour, logOddsPalette } from '../../../web/mapimage.js';
 
 describe('panels', () => {
+  it('the link reads device by device on the real robot, and a pause is bad news', () => {
+    const link = {
+      kind: /** @type {'serial'} */ ('serial'), connected: true, lidar_connected: false, telemetry_hz: 220, scan_hz: 0,
+      dropped_frames: 25, garbage_bytes: 600, frames: 9000, firmware: /** @type {'stock'} */ ('stock'), lidar: null,
+      last_error: 'lidar: the lidar sent nothing for 500 ms',
+    };
+    const d = describeLink(link, 50, 'lidar down: the lidar sent nothing for 500 ms');
+    assert.equal(d.text, 'serial pico up (stock firmware), lidar DOWN: telemetry 220 Hz, scans 0 Hz, control 50 Hz' +
+      ' · 25 bad frames, 600 garbage bytes · PAUSED, lidar down: the lidar sent nothing for 500 ms');
+    assert.equal(d.bad, true);
+    const sim = { ...link, kind: /** @type {'sim'} */ ('sim'), lidar_connected: true, dropped_frames: 0, garbage_bytes: 0, last_error: null };
+    assert.deepEqual(describeLink(sim, 50, null), { text: 'sim link up: telemetry 220 Hz, scans 0 Hz, control 50 Hz', bad: false });
+  });
+
   it('navigation states read as people say them, with the planner\'s reason', () => {
     assert.equal(describeNavigation({ state: 'failed', code: 'unreachable', reason: 'the goal is unreachable from the start' }).text,
       'failed: the goal is unreachable from the start');
