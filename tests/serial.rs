@@ -124,6 +124,12 @@ impl Drop for Emulator {
     }
 }
 
+/// One emulator and server pair at a time: each runs in real time, with limits of a second.
+async fn one_at_a_time() -> tokio::sync::MutexGuard<'static, ()> {
+    static TURN: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+    TURN.lock().await
+}
+
 fn num(v: &Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
 }
@@ -139,6 +145,32 @@ async fn ready(server: &Server) -> Value {
                     && s["link"]["lidar_connected"] == true
                     && s["slam"]["scans"].as_u64().unwrap_or(0) >= 5
             },
+        )
+        .await
+}
+
+/// Waits up to `limit` for `link[flag]` to go false, and checks the autonomy paused for it.
+async fn goes_down(server: &Server, flag: &str, limit: Duration, why: &str) -> Value {
+    let s = server
+        .wait_for(&format!("{flag} to go false"), limit, |s| {
+            s["link"][flag] == false
+        })
+        .await;
+    assert!(
+        s["paused"].as_str().is_some_and(|p| p.contains(why)),
+        "paused: {}",
+        s["paused"]
+    );
+    s
+}
+
+/// Waits for `link[flag]` to come back and the pause to end.
+async fn comes_back(server: &Server, flag: &str) -> Value {
+    server
+        .wait_for(
+            &format!("{flag} to come back"),
+            Duration::from_secs(5),
+            |s| s["link"][flag] == true && s["paused"].is_null(),
         )
         .await
 }
@@ -167,6 +199,7 @@ async fn drive_to_a_goal(server: &Server, emulator: &mut Emulator) {
 
 #[tokio::test(flavor = "current_thread")]
 async fn the_server_drives_the_emulated_robot_to_a_goal_through_both_ports() {
+    let _turn = one_at_a_time().await;
     let mut emulator = Emulator::start(&[]);
     let server = emulator.serve();
     // The first thing the Pico hears from a new connection is a stop.
@@ -191,11 +224,24 @@ async fn the_server_drives_the_emulated_robot_to_a_goal_through_both_ports() {
     );
     let hz = num(&s["link"]["telemetry_hz"]);
     assert!((150.0..=300.0).contains(&hz), "telemetry at {hz} Hz");
+    // Gains go down the wire to the running firmware loop.
+    let mut pid = server.get("/api/pid").await.json();
+    pid["firmware"]["wheel"]["kp"] = serde_json::json!(0.4);
+    server.put("/api/pid", &pid.to_string()).await.assert_ok();
+    let deadline = Instant::now() + Duration::from_secs(2);
+    while (num(&emulator.status()["wheel_gains"][0]) - 0.4).abs() > 1e-6 {
+        assert!(
+            Instant::now() < deadline,
+            "the gains never reached the firmware"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     drive_to_a_goal(&server, &mut emulator).await;
 }
 
 #[tokio::test(flavor = "current_thread")]
 async fn the_stock_firmware_drives_open_loop_and_refuses_gain_changes() {
+    let _turn = one_at_a_time().await;
     let mut emulator = Emulator::start(&["--stock"]);
     let server = emulator.serve();
     ready(&server).await;
@@ -215,37 +261,25 @@ async fn the_stock_firmware_drives_open_loop_and_refuses_gain_changes() {
 
 #[tokio::test(flavor = "current_thread")]
 async fn unplugging_the_pico_pauses_the_autonomy_and_reconnecting_sends_a_stop_first() {
+    let _turn = one_at_a_time().await;
     let mut emulator = Emulator::start(&[]);
     let server = emulator.serve();
     ready(&server).await;
     emulator.event(Duration::from_secs(5), |v| v["event"] == "first_message");
     emulator.send("unplug pico");
-    let s = server
-        .wait_for("the link to go down", Duration::from_secs(2), |s| {
-            s["link"]["connected"] == false
-        })
-        .await;
-    assert!(
-        s["paused"].as_str().is_some_and(|p| p.contains("pico")),
-        "{}",
-        s["paused"]
-    );
+    goes_down(&server, "connected", Duration::from_secs(2), "pico").await;
     emulator.send("plug pico");
     let first = emulator.event(Duration::from_secs(5), |v| v["event"] == "first_message");
     assert_eq!(first["message"]["topic"], "MBOT_VEL_CMD", "{first}");
     assert_eq!(num(&first["message"]["vx"]), 0.0);
     assert_eq!(num(&first["message"]["wz"]), 0.0);
-    let s = server
-        .wait_for("the link to come back", Duration::from_secs(5), |s| {
-            s["link"]["connected"] == true && s["paused"].is_null()
-        })
-        .await;
-    assert!(num(&s["link"]["telemetry_hz"]) >= 0.0);
+    comes_back(&server, "connected").await;
     drive_to_a_goal(&server, &mut emulator).await;
 }
 
 #[tokio::test(flavor = "current_thread")]
 async fn garbage_and_corrupted_frames_are_counted_and_skipped_without_losing_the_streams() {
+    let _turn = one_at_a_time().await;
     let mut emulator = Emulator::start(&[]);
     let server = emulator.serve();
     let before = ready(&server).await;
@@ -277,52 +311,26 @@ async fn garbage_and_corrupted_frames_are_counted_and_skipped_without_losing_the
 
 #[tokio::test(flavor = "current_thread")]
 async fn a_lidar_that_stops_sending_is_reported_within_a_second_and_recovers() {
+    let _turn = one_at_a_time().await;
     let mut emulator = Emulator::start(&[]);
     let server = emulator.serve();
     ready(&server).await;
     emulator.send("silence lidar");
-    let silenced = Instant::now();
-    let s = server
-        .wait_for("the lidar to be reported", Duration::from_secs(1), |s| {
-            s["link"]["lidar_connected"] == false
-        })
-        .await;
-    assert!(silenced.elapsed() <= Duration::from_secs(1));
-    assert!(
-        s["paused"].as_str().is_some_and(|p| p.contains("lidar")),
-        "{}",
-        s["paused"]
-    );
+    goes_down(&server, "lidar_connected", Duration::from_secs(1), "lidar").await;
     emulator.send("resume lidar");
-    server
-        .wait_for("the lidar to be restarted", Duration::from_secs(5), |s| {
-            s["link"]["lidar_connected"] == true && s["paused"].is_null()
-        })
-        .await;
+    comes_back(&server, "lidar_connected").await;
 }
 
 #[tokio::test(flavor = "current_thread")]
 async fn a_stalled_lidar_motor_is_reported_and_the_lidar_restarted() {
+    let _turn = one_at_a_time().await;
     let mut emulator = Emulator::start(&[]);
     let server = emulator.serve();
     ready(&server).await;
     emulator.send("stall lidar");
-    let s = server
-        .wait_for("the stall to be reported", Duration::from_secs(3), |s| {
-            s["link"]["lidar_connected"] == false
-        })
-        .await;
-    assert!(
-        s["paused"].as_str().is_some_and(|p| p.contains("motor")),
-        "{}",
-        s["paused"]
-    );
+    goes_down(&server, "lidar_connected", Duration::from_secs(3), "motor").await;
     emulator.send("resume lidar");
-    let s = server
-        .wait_for("the lidar to be restarted", Duration::from_secs(5), |s| {
-            s["link"]["lidar_connected"] == true && s["paused"].is_null()
-        })
-        .await;
+    let s = comes_back(&server, "lidar_connected").await;
     let scans = s["slam"]["scans"].as_u64().unwrap_or(0);
     server
         .wait_for("scans to flow again", Duration::from_secs(3), |s| {
@@ -333,6 +341,7 @@ async fn a_stalled_lidar_motor_is_reported_and_the_lidar_restarted() {
 
 #[tokio::test(flavor = "current_thread")]
 async fn the_emulated_pico_stops_the_motors_when_the_server_dies() {
+    let _turn = one_at_a_time().await;
     let mut emulator = Emulator::start(&[]);
     let mut server = emulator.serve();
     ready(&server).await;

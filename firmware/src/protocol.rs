@@ -685,19 +685,27 @@ impl Decoder {
                 Parse::Frame(n, result) => {
                     self.consume(n);
                     match result {
+                        // Counters wrap (after weeks at 220 Hz) rather than panic.
                         Ok(msg) => {
-                            self.stats.frames += 1;
+                            self.stats.frames = self.stats.frames.wrapping_add(1);
                             return Some(msg);
                         }
-                        Err(ProtocolError::UnknownTopic(_)) => self.stats.unknown_topics += 1,
-                        Err(_) => self.stats.bad_payloads += 1,
+                        Err(ProtocolError::UnknownTopic(_)) => {
+                            self.stats.unknown_topics = self.stats.unknown_topics.wrapping_add(1)
+                        }
+                        Err(_) => self.stats.bad_payloads = self.stats.bad_payloads.wrapping_add(1),
                     }
                 }
                 Parse::Skip(n, reason) => {
+                    let s = &mut self.stats;
                     match reason {
-                        SkipReason::Garbage => self.stats.garbage_bytes += n as u32,
-                        SkipReason::BadHeader => self.stats.bad_headers += 1,
-                        SkipReason::BadChecksum => self.stats.bad_checksums += 1,
+                        SkipReason::Garbage => {
+                            s.garbage_bytes = s.garbage_bytes.wrapping_add(n as u32)
+                        }
+                        SkipReason::BadHeader => s.bad_headers = s.bad_headers.wrapping_add(1),
+                        SkipReason::BadChecksum => {
+                            s.bad_checksums = s.bad_checksums.wrapping_add(1)
+                        }
                     }
                     self.consume(n);
                 }

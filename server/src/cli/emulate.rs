@@ -414,30 +414,41 @@ fn simulate(mut sim: Simulator, shared: &Shared, commands: &Receiver<Message>, s
         if ticks % 22 == 0 {
             let mut s = lock(shared);
             s.last_status = Some(status_of(&sim, &s));
+            // The latest commands are the ones a measurement is about.
+            let s = &mut *s;
+            for v in [&mut s.latencies_us, &mut s.arrivals_us] {
+                if v.len() > 2 * LATENCIES_KEPT {
+                    v.drain(..v.len() - LATENCIES_KEPT);
+                }
+            }
         }
     }
 }
 
+/// Latencies kept for the status: the last minute or so of commands at 50 Hz.
+const LATENCIES_KEPT: usize = 4096;
+
+/// Median, 99th percentile and maximum.
+fn quantiles(values: &[i64]) -> serde_json::Value {
+    let mut v = values.to_vec();
+    v.sort_unstable();
+    let at = |q: f64| {
+        v.get(((v.len() as f64 * q) as usize).min(v.len().saturating_sub(1)))
+            .copied()
+    };
+    json!({"median": at(0.5), "p99": at(0.99), "max": v.last()})
+}
+
+/// The simulator's side of the status; the latencies are added when it is asked for.
 fn status_of(sim: &Simulator, s: &State) -> serde_json::Value {
     let pose = sim.true_pose();
-    let quantiles = |values: &[i64]| {
-        let mut v = values.to_vec();
-        v.sort_unstable();
-        let at = |q: f64| {
-            v.get(((v.len() as f64 * q) as usize).min(v.len().saturating_sub(1)))
-                .copied()
-        };
-        json!({"median": at(0.5), "p99": at(0.99), "max": v.last()})
-    };
     json!({
         "event": "status",
         "time_s": sim.time_us() as f64 * 1e-6,
         "pose": {"x": pose.x, "y": pose.y, "theta": pose.theta},
         "wheel_speeds_radps": sim.wheel_speeds_radps(),
         "contacts": sim.contacts(),
-        "commands": s.latencies_us.len(),
-        "latency_us": quantiles(&s.latencies_us),
-        "transport_us": quantiles(&s.arrivals_us),
+        "wheel_gains": sim.firmware().gains().wheel,
         "scanning": s.scanning,
         "pico_plugged": s.pico.port.is_some(),
         "lidar_plugged": s.lidar.port.is_some(),
@@ -477,11 +488,18 @@ fn apply(shared: &Shared, links: &(PathBuf, PathBuf), words: &[&str]) -> Result<
         ["quit"] => return Ok(false),
         ["status"] => {
             let s = lock(shared);
-            event(s.last_status.clone().unwrap_or(json!({"event": "status"})));
+            let mut status = s.last_status.clone().unwrap_or(json!({"event": "status"}));
+            status["commands"] = json!(s.latencies_us.len());
+            status["latency_us"] = quantiles(&s.latencies_us);
+            status["transport_us"] = quantiles(&s.arrivals_us);
+            event(status);
         }
         ["unplug", name] => {
             let pick = device(name)?;
             pick(&mut lock(shared)).port = None;
+            // Gone, as a USB device's node is: the freed terminal's number is soon another's.
+            let link = if *name == "pico" { &links.0 } else { &links.1 };
+            let _ = std::fs::remove_file(link);
             event(json!({"event": "unplugged", "device": name}));
         }
         ["plug", name] => {

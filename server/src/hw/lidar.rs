@@ -1,7 +1,8 @@
 //! The RPLidar on its serial port: stop, health (reset on an error), info, motor on (DTR low for
 //! the A1's USB adapter, MOTOR_PWM for the A2), SCAN, then one scan per rotation to the runtime.
 //! A lidar that goes quiet, or sends without completing rotations (a stalled motor), is
-//! reported and restarted; a port that disappears is reopened.
+//! reported and restarted; a port that disappears is reopened. When the link closes, the lidar
+//! is stopped and its motor switched off.
 
 use super::rplidar::{self, Command, Descriptor, Health, Info, ScanDecoder};
 use super::{unix_us, Device, SharedHealth};
@@ -33,32 +34,53 @@ enum End {
     Stop,
 }
 
-/// Runs the lidar's port until `events` is closed.
-pub async fn run(path: PathBuf, max_range_m: f32, events: Sender<LinkEvent>, health: SharedHealth) {
-    loop {
-        let mut port = match SerialStream::open(&tokio_serial::new(path.to_string_lossy(), BAUD)) {
-            Ok(p) => p,
-            Err(e) => {
-                health.update(|h| h.last_error = Some(format!("{}: {e}", path.display())));
-                tokio::time::sleep(RETRY).await;
-                continue;
-            }
-        };
+/// Runs the lidar's port until `close` says so (it is acknowledged on `closed`) or `events`
+/// is gone.
+pub async fn run(
+    path: PathBuf,
+    max_range_m: f32,
+    events: Sender<LinkEvent>,
+    health: SharedHealth,
+    mut close: tokio::sync::watch::Receiver<bool>,
+    closed: std::sync::mpsc::Sender<()>,
+) {
+    let mut port = None;
+    let work = async {
         loop {
-            match session(&mut port, max_range_m, &events, &health).await {
-                End::Stop => return,
-                End::Device(reason) => {
-                    down(&events, &health, reason);
+            let p = match SerialStream::open(&tokio_serial::new(path.to_string_lossy(), BAUD)) {
+                Ok(p) => port.insert(p),
+                Err(e) => {
+                    health.update(|h| h.last_error = Some(format!("{}: {e}", path.display())));
+                    tokio::time::sleep(RETRY).await;
+                    continue;
                 }
-                End::Port(reason) => {
-                    down(&events, &health, reason);
-                    break;
+            };
+            loop {
+                match session(p, max_range_m, &events, &health).await {
+                    End::Stop => return,
+                    End::Device(reason) => down(&events, &health, reason),
+                    End::Port(reason) => {
+                        down(&events, &health, reason);
+                        break;
+                    }
                 }
+                tokio::time::sleep(RETRY).await;
             }
+            port = None;
             tokio::time::sleep(RETRY).await;
         }
-        tokio::time::sleep(RETRY).await;
+    };
+    tokio::select! {
+        () = work => {}
+        _ = close.wait_for(|c| *c) => {}
     }
+    if let Some(p) = &mut port {
+        // Stop scanning, the A2's motor off, and DTR high: the A1's adapter stops its motor.
+        let _ = send(p, &rplidar::request(Command::Stop)).await;
+        let _ = send(p, &rplidar::motor_pwm_request(0)).await;
+        let _ = p.write_data_terminal_ready(true);
+    }
+    let _ = closed.send(());
 }
 
 fn down(events: &Sender<LinkEvent>, health: &SharedHealth, reason: String) {
@@ -186,10 +208,14 @@ async fn send(port: &mut SerialStream, bytes: &[u8]) -> Result<(), End> {
         .map_err(|e| End::Port(format!("lidar write failed: {e}")))
 }
 
-/// Reads and drops whatever is waiting.
+/// Reads and drops whatever is waiting; a lidar that will not be quiet is an error.
 async fn drain(port: &mut SerialStream) -> Result<(), End> {
     let mut buf = [0u8; 1024];
+    let started = Instant::now();
     loop {
+        if started.elapsed() > ANSWER {
+            return Err(End::Device("the lidar does not stop sending".into()));
+        }
         match tokio::time::timeout(Duration::from_millis(20), port.read(&mut buf)).await {
             Err(_) => return Ok(()),
             Ok(Ok(0)) => return Err(End::Port("the lidar's port closed".into())),

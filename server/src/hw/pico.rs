@@ -1,7 +1,8 @@
 //! The Pico on its serial port: MBot protocol frames both ways. On every (re)connect the first
 //! command is a stop, then the odometry is set to where it last was (a Pico that rebooted
 //! starts from zero) and the clock is synced; commands queued while the port was away are
-//! dropped, never replayed.
+//! dropped, never replayed. The Pico counts as up while odometry arrives: one that goes quiet
+//! on an open port is down too, and is told to stop.
 
 use super::{unix_us, Device, SharedHealth};
 use crate::runtime::link::LinkEvent;
@@ -9,33 +10,40 @@ use mbot_firmware::protocol::{Decoder, Message, Pose2D, Twist2D};
 use std::path::PathBuf;
 use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::{AsyncReadExt, AsyncWriteExt, WriteHalf};
 use tokio::sync::mpsc::UnboundedReceiver;
+use tokio_serial::SerialStream;
 
 /// The stock firmware's nominal rate (USB CDC ignores it).
 const BAUD: u32 = 115_200;
 /// Between attempts to open a missing port.
 const RETRY: Duration = Duration::from_millis(250);
-/// No telemetry for this long, though timesync went out: reported (the port stays open).
-const SILENT: Duration = Duration::from_secs(1);
+/// No odometry for this long: the Pico is down (its ticks come at 25 or 220 Hz).
+const SILENT: Duration = Duration::from_millis(300);
 /// Odometry ticks without botlab's controller telemetry after which the firmware is the stock
-/// one (a second at its 220 Hz).
+/// one (a second at 220 Hz; the controller telemetry comes with every tick).
 const STOCK_AFTER_TICKS: u64 = 220;
+/// A write the port does not take in this long: the Pico stopped reading.
+const WRITE_LIMIT: Duration = Duration::from_millis(500);
 
-/// Runs the Pico's port until the command channel closes (the link was dropped).
+/// What the link asks of the Pico's task.
+pub enum PicoCommand {
+    /// Send a message (dropped while the port is away).
+    Send(Message),
+    /// Send these last messages, then close the port and acknowledge.
+    Close(Vec<Message>, std::sync::mpsc::Sender<()>),
+}
+
+/// Runs the Pico's port until told to close or the command channel closes.
 pub async fn run(
     path: PathBuf,
-    mut commands: UnboundedReceiver<Message>,
+    mut commands: UnboundedReceiver<PicoCommand>,
     events: Sender<LinkEvent>,
     health: SharedHealth,
 ) {
-    let mut decoder = Decoder::new();
     let mut last_odometry: Option<Pose2D> = None;
     loop {
-        let port = match tokio_serial::SerialStream::open(&tokio_serial::new(
-            path.to_string_lossy(),
-            BAUD,
-        )) {
+        let port = match SerialStream::open(&tokio_serial::new(path.to_string_lossy(), BAUD)) {
             Ok(p) => p,
             Err(e) => {
                 health.update(|h| h.last_error = Some(format!("{}: {e}", path.display())));
@@ -48,30 +56,22 @@ pub async fn run(
         let (mut reader, mut writer) = tokio::io::split(port);
         // Stale commands were meant for a robot that was not listening.
         while commands.try_recv().is_ok() {}
-        let now = unix_us();
-        let mut greeting = vec![Message::VelCmd(Twist2D {
-            utime: now,
-            vx: 0.0,
-            vy: 0.0,
-            wz: 0.0,
-        })];
-        if let Some(p) = last_odometry {
-            greeting.push(Message::OdometryReset(Pose2D { utime: now, ..p }));
-        }
-        greeting.push(Message::Timesync { utime: now });
-        if write_all(&mut writer, &greeting).await.is_err() {
+        if let Err(e) = greet(&mut writer, last_odometry).await {
+            health.update(|h| h.last_error = Some(e));
+            if wait_or_closed(&mut commands, RETRY).await {
+                return;
+            }
             continue;
         }
         health.update(|h| {
-            h.connected = true;
             h.connects += 1;
-            h.last_error = None;
-            h.last_data = None;
+            h.firmware = None;
         });
-        let _ = events.send(LinkEvent::DeviceUp(Device::Pico));
-        let connected_at = Instant::now();
+        let mut decoder = Decoder::new();
+        let (mut up, mut ticks_here) = (false, 0u64);
+        let mut last_tick = Instant::now();
         let mut buf = [0u8; 1024];
-        let mut check = tokio::time::interval(Duration::from_millis(250));
+        let mut check = tokio::time::interval(Duration::from_millis(50));
         let reason = loop {
             tokio::select! {
                 read = reader.read(&mut buf) => match read {
@@ -92,12 +92,13 @@ pub async fn run(
                         if !sent {
                             return;
                         }
+                        ticks_here += ticks;
                         let stats = decoder.stats();
                         health.update(|h| {
                             h.ticks += ticks;
                             if ours {
                                 h.firmware = Some("botlab");
-                            } else if h.firmware.is_none() && h.ticks >= STOCK_AFTER_TICKS {
+                            } else if h.firmware.is_none() && ticks_here >= STOCK_AFTER_TICKS {
                                 h.firmware = Some("stock");
                             }
                             h.frames = u64::from(stats.frames);
@@ -105,40 +106,89 @@ pub async fn run(
                             h.corrupt_frames = u64::from(stats.bad_headers) + u64::from(stats.bad_checksums);
                             h.last_data = Some(Instant::now());
                         });
+                        if ticks > 0 {
+                            last_tick = Instant::now();
+                            if !up {
+                                up = true;
+                                health.update(|h| {
+                                    h.connected = true;
+                                    h.last_error = None;
+                                });
+                                let _ = events.send(LinkEvent::DeviceUp(Device::Pico));
+                            }
+                        }
                     }
                     Err(e) => break format!("read failed: {e}"),
                 },
                 command = commands.recv() => match command {
-                    Some(msg) => {
+                    Some(PicoCommand::Send(msg)) => {
                         if let Err(e) = write_all(&mut writer, &[msg]).await {
-                            break format!("write failed: {e}");
+                            break e;
                         }
+                    }
+                    Some(PicoCommand::Close(last, ack)) => {
+                        let _ = write_all(&mut writer, &last).await;
+                        let _ = ack.send(());
+                        return;
                     }
                     None => return,
                 },
                 _ = check.tick() => {
-                    let last = health.get().last_data.unwrap_or(connected_at);
-                    if last.elapsed() > SILENT {
-                        health.update(|h| h.last_error = Some(format!("no telemetry for {:.1} s", last.elapsed().as_secs_f64())));
+                    if up && last_tick.elapsed() > SILENT {
+                        up = false;
+                        let why = format!("no odometry for {} ms", SILENT.as_millis());
+                        go_down(&events, &health, why);
+                        // Whatever the Pico still hears: stop, and again a stop first when
+                        // it is back.
+                        if greet(&mut writer, last_odometry).await.is_err() {
+                            break "write failed".into();
+                        }
                     }
                 }
             }
         };
-        health.update(|h| {
-            h.connected = false;
-            h.last_error = Some(reason.clone());
-        });
-        let _ = events.send(LinkEvent::DeviceDown(Device::Pico, reason));
+        if up {
+            go_down(&events, &health, reason);
+        } else {
+            health.update(|h| h.last_error = Some(reason));
+        }
         if wait_or_closed(&mut commands, RETRY).await {
             return;
         }
     }
 }
 
+fn go_down(events: &Sender<LinkEvent>, health: &SharedHealth, reason: String) {
+    health.update(|h| {
+        h.connected = false;
+        h.last_error = Some(reason.clone());
+    });
+    let _ = events.send(LinkEvent::DeviceDown(Device::Pico, reason));
+}
+
+/// A stop, the odometry where it was, the clock.
+async fn greet(
+    writer: &mut WriteHalf<SerialStream>,
+    odometry: Option<Pose2D>,
+) -> Result<(), String> {
+    let now = unix_us();
+    let mut greeting = vec![Message::VelCmd(Twist2D {
+        utime: now,
+        vx: 0.0,
+        vy: 0.0,
+        wz: 0.0,
+    })];
+    if let Some(p) = odometry {
+        greeting.push(Message::OdometryReset(Pose2D { utime: now, ..p }));
+    }
+    greeting.push(Message::Timesync { utime: now });
+    write_all(writer, &greeting).await
+}
+
 async fn write_all(
-    writer: &mut (impl AsyncWriteExt + Unpin),
+    writer: &mut WriteHalf<SerialStream>,
     messages: &[Message],
-) -> std::io::Result<()> {
+) -> Result<(), String> {
     let mut out = Vec::with_capacity(96 * messages.len());
     let mut frame = [0u8; 128];
     for m in messages {
@@ -146,16 +196,33 @@ async fn write_all(
             out.extend_from_slice(&frame[..n]);
         }
     }
-    writer.write_all(&out).await?;
-    writer.flush().await
+    let write = async {
+        writer.write_all(&out).await?;
+        writer.flush().await
+    };
+    match tokio::time::timeout(WRITE_LIMIT, write).await {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(e)) => Err(format!("write failed: {e}")),
+        Err(_) => Err(format!(
+            "the port took no bytes for {} ms",
+            WRITE_LIMIT.as_millis()
+        )),
+    }
 }
 
-/// Waits `d`, dropping commands meanwhile; true when the channel closed.
-async fn wait_or_closed(commands: &mut UnboundedReceiver<Message>, d: Duration) -> bool {
+/// Waits `d`, dropping commands meanwhile; true when told to close.
+async fn wait_or_closed(commands: &mut UnboundedReceiver<PicoCommand>, d: Duration) -> bool {
     let deadline = tokio::time::Instant::now() + d;
     loop {
         tokio::select! {
-            c = commands.recv() => if c.is_none() { return true },
+            c = commands.recv() => match c {
+                None => return true,
+                Some(PicoCommand::Close(_, ack)) => {
+                    let _ = ack.send(());
+                    return true;
+                }
+                Some(PicoCommand::Send(_)) => {}
+            },
             _ = tokio::time::sleep_until(deadline) => return false,
         }
     }

@@ -265,18 +265,34 @@ impl Node {
 pub struct ScanStats {
     /// Valid nodes.
     pub nodes: u64,
-    /// Bytes skipped to find a valid node again.
+    /// Bytes skipped to find valid nodes again.
     pub garbage_bytes: u64,
-    /// Nodes whose angle is out of range: 360° or more.
+    /// Places where the stream stopped decoding (a bad flag pair or check bit, an angle of
+    /// 360° or more) and was resynchronised.
     pub bad_nodes: u64,
     /// Rotations completed.
     pub rotations: u64,
 }
 
-/// The SCAN stream decoder: bytes in, rotations out.
+/// Valid nodes in a row, each a small step of angle on from the last, that must follow a skip
+/// before any of them counts: a window of random bytes passes the start-flag and check-bit
+/// tests one time in four.
+const RESYNC_NODES: usize = 3;
+/// The largest angle step between neighbouring nodes that resynchronising accepts, degrees
+/// (an A1 or A2 samples every 0.5–2°).
+const RESYNC_STEP_DEG: f32 = 10.0;
+/// A rotation with fewer beams is what a burst of garbage left, not a scan.
+const MIN_BEAMS: usize = 50;
+
+/// The SCAN stream decoder: bytes in, rotations out. Rotations are cut where the angle wraps
+/// around, so a start flag that garbage forged or ate neither cuts one short nor merges two.
 #[derive(Debug, Clone)]
 pub struct ScanDecoder {
     pending: Vec<u8>,
+    /// In step with the node boundaries (the stream may start in the middle of a node).
+    synced: bool,
+    /// The largest angle in the rotation being collected, degrees clockwise.
+    rotation_max_deg: f32,
     /// The rotation being collected; `None` until the first start flag.
     rotation: Option<Vec<Beam>>,
     stats: ScanStats,
@@ -290,6 +306,8 @@ impl ScanDecoder {
     pub fn new(max_range_m: f32) -> Self {
         ScanDecoder {
             pending: Vec::with_capacity(64),
+            synced: false,
+            rotation_max_deg: 0.0,
             rotation: None,
             stats: ScanStats::default(),
             max_range_m,
@@ -308,22 +326,42 @@ impl ScanDecoder {
     pub fn feed(&mut self, bytes: &[u8], time_us: i64, mut on_scan: impl FnMut(LidarScan)) {
         self.pending.extend_from_slice(bytes);
         let mut nodes = Vec::with_capacity(self.pending.len() / NODE_LEN);
+        let node_at = |bytes: &[u8], at: usize| {
+            let mut raw = [0; NODE_LEN];
+            raw.copy_from_slice(&bytes[at..at + NODE_LEN]);
+            Node::decode(&raw).filter(|n| n.angle_deg < 360.0)
+        };
         let mut at = 0;
         while self.pending.len() - at >= NODE_LEN {
-            let mut raw = [0; NODE_LEN];
-            raw.copy_from_slice(&self.pending[at..at + NODE_LEN]);
-            match Node::decode(&raw) {
-                Some(node) if node.angle_deg < 360.0 => {
+            if !self.synced {
+                if self.pending.len() - at < RESYNC_NODES * NODE_LEN {
+                    break;
+                }
+                let run: Option<Vec<Node>> = (0..RESYNC_NODES)
+                    .map(|k| node_at(&self.pending, at + k * NODE_LEN))
+                    .collect();
+                let steady = run.is_some_and(|run| {
+                    run.windows(2).all(|w| {
+                        let step = (w[1].angle_deg - w[0].angle_deg).rem_euclid(360.0);
+                        step > 0.0 && step < RESYNC_STEP_DEG
+                    })
+                });
+                if steady {
+                    self.synced = true;
+                } else {
+                    self.stats.garbage_bytes += 1;
+                    at += 1;
+                    continue;
+                }
+            }
+            match node_at(&self.pending, at) {
+                Some(node) => {
                     nodes.push(node);
                     at += NODE_LEN;
                 }
-                Some(_) => {
-                    self.stats.bad_nodes += 1;
-                    at += NODE_LEN;
-                }
                 None => {
-                    self.stats.garbage_bytes += 1;
-                    at += 1;
+                    self.stats.bad_nodes += 1;
+                    self.synced = false;
                 }
             }
         }
@@ -334,9 +372,16 @@ impl ScanDecoder {
         for (k, node) in nodes.into_iter().enumerate() {
             self.stats.nodes += 1;
             let t = from_us + (time_us - from_us) * (k as i64 + 1) / n.max(1);
-            if node.start {
+            // A rotation ends where the angle wraps around: flagged there by the lidar, and
+            // also where garbage ate the flagged node. The first one starts at a flag.
+            let new_rotation = match self.rotation {
+                None => node.start,
+                Some(_) => self.rotation_max_deg > 270.0 && node.angle_deg < 90.0,
+            };
+            if new_rotation {
+                self.rotation_max_deg = 0.0;
                 if let Some(beams) = self.rotation.take() {
-                    if !beams.is_empty() {
+                    if beams.len() >= MIN_BEAMS {
                         self.stats.rotations += 1;
                         on_scan(LidarScan {
                             time_us: beams[0].time_us,
@@ -349,6 +394,7 @@ impl ScanDecoder {
             }
             if let Some(r) = &mut self.rotation {
                 r.push(node.beam(t));
+                self.rotation_max_deg = self.rotation_max_deg.max(node.angle_deg);
             }
         }
     }
@@ -449,6 +495,33 @@ mod tests {
         assert_eq!(s.beams.iter().filter(|b| !s.is_return(b)).count(), 36);
         assert!((s.beams[90].angle_rad + std::f32::consts::FRAC_PI_2).abs() < 1e-3);
         assert_eq!(d.stats().garbage_bytes, 0);
+    }
+
+    #[test]
+    fn random_garbage_forges_no_rotation_and_costs_at_most_a_few_beams() {
+        let mut rng = StdRng::seed_from_u64(11);
+        let mut bytes = Vec::new();
+        for _ in 0..20 {
+            let rotation = rotation_bytes(360, 1.5);
+            for part in rotation.chunks(600) {
+                bytes.extend_from_slice(part);
+                bytes.extend((0..rng.random_range(1..40)).map(|_| rng.random::<u8>()));
+            }
+        }
+        let mut d = ScanDecoder::new(12.0);
+        let mut scans = Vec::new();
+        for (k, chunk) in bytes.chunks(64).enumerate() {
+            d.feed(chunk, k as i64 * 1000, |s| scans.push(s));
+        }
+        assert_eq!(scans.len(), 19, "{:?}", d.stats());
+        for s in &scans {
+            assert!(
+                (350..=366).contains(&s.beams.len()),
+                "{} beams: {:?}",
+                s.beams.len(),
+                d.stats()
+            );
+        }
     }
 
     #[test]
