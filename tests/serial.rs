@@ -367,3 +367,34 @@ async fn the_emulated_pico_stops_the_motors_when_the_server_dies() {
         "the wheels still turn: {speeds}"
     );
 }
+
+#[tokio::test(flavor = "current_thread")]
+async fn a_server_that_shuts_down_leaves_the_robot_stopped_and_the_lidar_motor_off() {
+    let _turn = one_at_a_time().await;
+    let mut emulator = Emulator::start(&["--stock"]);
+    let mut server = emulator.serve();
+    ready(&server).await;
+    assert_eq!(emulator.status()["lidar_motor"], true);
+    server.goal(0.6, 0.0).await.assert_ok();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while num(&emulator.status()["wheel_speeds_radps"][0]).abs() < 2.0 {
+        assert!(Instant::now() < deadline, "the robot never drove");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let term = Command::new("kill")
+        .args(["-TERM", &server.pid().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(term.success());
+    assert!(server.wait_timeout(Duration::from_secs(5)).is_some());
+    // The stock firmware has no command timeout: only the server's last stop halts it this
+    // soon (its timesync rule would take a second).
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    let s = emulator.status();
+    let speeds = &s["wheel_speeds_radps"];
+    assert!(
+        num(&speeds[0]).abs() < 0.5 && num(&speeds[1]).abs() < 0.5,
+        "the wheels still turn: {speeds}"
+    );
+    assert_eq!(s["lidar_motor"], false, "the lidar's motor is still on");
+}

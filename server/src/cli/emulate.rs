@@ -1,7 +1,8 @@
 //! `botlab emulate`: the simulated MBot behind two pseudo-terminals, speaking the real byte
 //! protocols — a Pico (the firmware library in the loop with the simulator's plant; `--stock`
 //! for the stock firmware's open loop, no gain topics and no command timeout) and an RPLidar
-//! (the simulator's lidar as SCAN nodes, streamed as they are measured) — so `botlab serve
+//! (an A2: the simulator's lidar as SCAN nodes, streamed as they are measured, while MOTOR_PWM
+//! keeps its motor on) — so `botlab serve
 //! --serial DIR/pico --lidar DIR/lidar` drives it exactly as the real robot.
 //!
 //! It prints one JSON line with the two paths, then a JSON line per event. Lines on stdin
@@ -72,6 +73,8 @@ struct State {
     silenced: bool,
     /// `stall lidar`: the motor stops, the head keeps measuring in one direction.
     stalled: bool,
+    /// The lidar's motor was switched on (MOTOR_PWM above zero): no scan without it.
+    lidar_motor: bool,
     /// Latency of each velocity command from the sender's stamp to the tick that applies it,
     /// µs.
     latencies_us: Vec<i64>,
@@ -275,7 +278,11 @@ fn lidar_reader(shared: &Shared) {
                 if pending.len() < len {
                     return;
                 }
-                pending.drain(..len);
+                let request: Vec<u8> = pending.drain(..len).collect();
+                if command == Some(Command::MotorPwm) && len == 6 {
+                    // The A2's motor: it turns while the duty is above zero.
+                    lock(shared).lidar_motor = u16::from_le_bytes([request[3], request[4]]) > 0;
+                }
                 answer_lidar(shared, command);
             }
         },
@@ -392,7 +399,7 @@ fn simulate(mut sim: Simulator, shared: &Shared, commands: &Receiver<Message>, s
                 .map(|(k, b)| (k, *b)),
         );
         beams_sent = current.len();
-        if s.scanning && !s.silenced {
+        if s.scanning && s.lidar_motor && !s.silenced {
             let stalled = s.stalled;
             let bytes: Vec<u8> = nodes
                 .iter()
@@ -450,6 +457,7 @@ fn status_of(sim: &Simulator, s: &State) -> serde_json::Value {
         "contacts": sim.contacts(),
         "wheel_gains": sim.firmware().gains().wheel,
         "scanning": s.scanning,
+        "lidar_motor": s.lidar_motor,
         "pico_plugged": s.pico.port.is_some(),
         "lidar_plugged": s.lidar.port.is_some(),
     })
