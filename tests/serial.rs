@@ -175,6 +175,37 @@ async fn comes_back(server: &Server, flag: &str) -> Value {
         .await
 }
 
+/// Sends a goal and waits until the emulated wheels turn.
+async fn drive_off(server: &Server, emulator: &mut Emulator) {
+    server.goal(0.6, 0.0).await.assert_ok();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while num(&emulator.status()["wheel_speeds_radps"][0]).abs() < 2.0 {
+        assert!(Instant::now() < deadline, "the robot never drove");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Signals the server and waits for it to exit.
+fn signal(server: &mut Server, signal: &str) {
+    let sent = Command::new("kill")
+        .args([signal, &server.pid().to_string()])
+        .status()
+        .expect("kill runs");
+    assert!(sent.success());
+    assert!(server.wait_timeout(Duration::from_secs(5)).is_some());
+}
+
+/// The emulator's status, checking that its wheels stand (almost) still.
+fn stopped(emulator: &mut Emulator) -> Value {
+    let s = emulator.status();
+    let speeds = &s["wheel_speeds_radps"];
+    assert!(
+        num(&speeds[0]).abs() < 0.5 && num(&speeds[1]).abs() < 0.5,
+        "the wheels still turn: {speeds}"
+    );
+    s
+}
+
 /// The maze's start, where the map frame's origin is on the real robot.
 const START: (f64, f64) = (0.305, 0.305);
 
@@ -345,27 +376,11 @@ async fn the_emulated_pico_stops_the_motors_when_the_server_dies() {
     let mut emulator = Emulator::start(&[]);
     let mut server = emulator.serve();
     ready(&server).await;
-    server.goal(0.6, 0.0).await.assert_ok();
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while num(&emulator.status()["wheel_speeds_radps"][0]).abs() < 2.0 {
-        assert!(Instant::now() < deadline, "the robot never drove");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    let pid = server.pid();
-    let killed = Command::new("kill")
-        .args(["-KILL", &pid.to_string()])
-        .status()
-        .expect("kill runs");
-    assert!(killed.success());
-    assert!(server.wait_timeout(Duration::from_secs(2)).is_some());
+    drive_off(&server, &mut emulator).await;
+    signal(&mut server, "-KILL");
     // The firmware's 250 ms command timeout, and the wheels' spin-down.
     tokio::time::sleep(Duration::from_millis(600)).await;
-    let s = emulator.status();
-    let speeds = &s["wheel_speeds_radps"];
-    assert!(
-        num(&speeds[0]).abs() < 0.5 && num(&speeds[1]).abs() < 0.5,
-        "the wheels still turn: {speeds}"
-    );
+    stopped(&mut emulator);
 }
 
 #[tokio::test(flavor = "current_thread")]
@@ -375,26 +390,11 @@ async fn a_server_that_shuts_down_leaves_the_robot_stopped_and_the_lidar_motor_o
     let mut server = emulator.serve();
     ready(&server).await;
     assert_eq!(emulator.status()["lidar_motor"], true);
-    server.goal(0.6, 0.0).await.assert_ok();
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while num(&emulator.status()["wheel_speeds_radps"][0]).abs() < 2.0 {
-        assert!(Instant::now() < deadline, "the robot never drove");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    let term = Command::new("kill")
-        .args(["-TERM", &server.pid().to_string()])
-        .status()
-        .expect("kill runs");
-    assert!(term.success());
-    assert!(server.wait_timeout(Duration::from_secs(5)).is_some());
+    drive_off(&server, &mut emulator).await;
+    signal(&mut server, "-TERM");
     // The stock firmware has no command timeout: only the server's last stop halts it this
     // soon (its timesync rule would take a second).
     tokio::time::sleep(Duration::from_millis(400)).await;
-    let s = emulator.status();
-    let speeds = &s["wheel_speeds_radps"];
-    assert!(
-        num(&speeds[0]).abs() < 0.5 && num(&speeds[1]).abs() < 0.5,
-        "the wheels still turn: {speeds}"
-    );
+    let s = stopped(&mut emulator);
     assert_eq!(s["lidar_motor"], false, "the lidar's motor is still on");
 }
