@@ -141,6 +141,50 @@ describe('the dashboard', () => {
     await page.click('[data-view="fit"]');
   });
 
+  it('two fingers pinch-zoom about their midpoint and pan, and send no goal', async () => {
+    const { page } = suite.dash;
+    await page.click('[data-view="free"]');
+    const before = await mapTransform(page);
+    const mid = { x: before.box.x + before.box.width * 0.5, y: before.box.y + before.box.height * 0.5 };
+    const worldAt = async (/** @type {number} */ px, /** @type {number} */ py) => {
+      await page.mouse.move(px, py);
+      return page.evaluate(() => {
+        const d = /** @type {HTMLElement} */ (document.getElementById('readout')).dataset;
+        return { x: Number(d.x), y: Number(d.y) };
+      });
+    };
+    const w0 = await worldAt(mid.x, mid.y);
+    const navBefore = (await status(suite.server.url)).navigation;
+    // Real multi-touch, as a phone's fingers: Chromium turns it into touch pointer events.
+    const cdp = await page.context().newCDPSession(page);
+    /** @param {'touchStart' | 'touchMove' | 'touchEnd'} type @param {number} half @param {number} [shift] */
+    const fingers = (type, half, shift = 0) => cdp.send('Input.dispatchTouchEvent', {
+      type,
+      touchPoints: type === 'touchEnd' ? [] : [
+        { x: mid.x + shift - half, y: mid.y, id: 1 }, { x: mid.x + shift + half, y: mid.y, id: 2 }],
+    });
+    await fingers('touchStart', 40);
+    for (let half = 50; half <= 80; half += 10) await fingers('touchMove', half);
+    await fingers('touchEnd', 80);
+    const after = await eventually(async () => {
+      const t = await mapTransform(page);
+      return t.pxPerM > before.pxPerM * 1.8 ? t : null;
+    }, { what: 'the pinch to zoom in about 2×' });
+    assert.ok(after.pxPerM < before.pxPerM * 2.2, `zoomed ${after.pxPerM / before.pxPerM}×`);
+    const w1 = await worldAt(mid.x, mid.y);
+    assert.ok(Math.hypot(w1.x - w0.x, w1.y - w0.y) < 0.02, `the point between the fingers moved: ${JSON.stringify([w0, w1])}`);
+    // Both fingers slide 90 px right: the map goes with them.
+    await fingers('touchStart', 50);
+    for (let shift = 15; shift <= 90; shift += 15) await fingers('touchMove', 50, shift);
+    await fingers('touchEnd', 50, 90);
+    await cdp.detach();
+    const w2 = await worldAt(mid.x + 90, mid.y);
+    assert.ok(Math.hypot(w2.x - w1.x, w2.y - w1.y) < 0.02, `the map did not follow the fingers: ${JSON.stringify([w1, w2])}`);
+    const navAfter = (await status(suite.server.url)).navigation;
+    assert.deepEqual([navAfter.state, navAfter.goal], [navBefore.state, navBefore.goal], 'a pinch is not a click');
+    await page.click('#fit');
+  });
+
   it('exploration: start and stop change the state, or the buttons say it is not available', async () => {
     const { page } = suite.dash;
     await page.click('[data-tab="explore"]');
