@@ -8,6 +8,9 @@
 /** The first retry after a lost connection, then doubling up to the most. */
 const FIRST_RETRY_MS = 500;
 const MAX_RETRY_MS = 5000;
+/** An open socket that brings nothing for this long is dead (the status alone comes at 10 Hz):
+ * after a Wi-Fi change or a laptop's sleep it can stay "open" for minutes. */
+const SILENT_MS = 4000;
 
 /**
  * @typedef {object} ConnectionState
@@ -39,17 +42,33 @@ export class Connection {
     this.state = { phase: 'stopped', attempt: 0, retryAtMs: 0, detail: '' };
     /** @type {ReturnType<typeof setTimeout> | null} */
     this.timer = null;
+    /** @type {ReturnType<typeof setInterval> | null} */
+    this.watchdog = null;
     this.bytesReceived = 0;
+    this.lastMessageMs = 0;
   }
+
+  /** Increases with every start and stop: an attempt that finds it changed is stale. */
+  #generation = 0;
 
   start() {
     if (this.state.phase !== 'stopped') return;
-    this.#connect();
+    this.#generation += 1;
+    this.#connect(this.#generation);
   }
 
   stop() {
+    this.#generation += 1;
     this.#setState({ phase: 'stopped', attempt: 0, retryAtMs: 0, detail: '' });
     if (this.timer) clearTimeout(this.timer);
+    this.timer = null;
+    this.#drop();
+  }
+
+  /** Closes the socket and its watchdog. */
+  #drop() {
+    if (this.watchdog) clearInterval(this.watchdog);
+    this.watchdog = null;
     this.socket?.close();
     this.socket = null;
   }
@@ -68,21 +87,39 @@ export class Connection {
     if (this.socket?.readyState === WebSocket.OPEN) this.socket.send(JSON.stringify({ subscribe: streams }));
   }
 
-  async #connect() {
+  /** @param {number} generation */
+  async #connect(generation) {
     this.#setState({ ...this.state, phase: 'connecting', detail: '' });
-    if (this.handlers.beforeConnect && !(await this.handlers.beforeConnect())) {
+    const authorised = !this.handlers.beforeConnect || await this.handlers.beforeConnect();
+    // A stop or another start while waiting: that one is in charge now.
+    if (generation !== this.#generation || this.state.phase === 'stopped') return;
+    if (!authorised) {
       this.#retryLater('not authorised');
       return;
     }
-    if (this.state.phase === 'stopped') return;
-    const socket = new WebSocket(this.url());
+    /** @type {WebSocket} */
+    let socket;
+    try {
+      socket = new WebSocket(this.url());
+    } catch (e) {
+      this.#retryLater(e instanceof Error ? e.message : String(e));
+      return;
+    }
     socket.binaryType = 'arraybuffer';
     this.socket = socket;
     socket.onopen = () => {
-      if (socket === this.socket) this.#setState({ phase: 'open', attempt: 0, retryAtMs: 0, detail: '' });
+      if (socket !== this.socket) return;
+      this.#setState({ phase: 'open', attempt: 0, retryAtMs: 0, detail: '' });
+      this.lastMessageMs = performance.now();
+      this.watchdog = setInterval(() => {
+        if (socket !== this.socket || performance.now() - this.lastMessageMs < SILENT_MS) return;
+        this.#drop();
+        this.#retryLater(`nothing received for ${SILENT_MS / 1000} s`);
+      }, 1000);
     };
     socket.onmessage = (ev) => {
       if (socket !== this.socket) return;
+      this.lastMessageMs = performance.now();
       if (typeof ev.data === 'string') {
         this.bytesReceived += ev.data.length;
         this.handlers.onText(ev.data);
@@ -93,7 +130,7 @@ export class Connection {
     };
     socket.onclose = (ev) => {
       if (socket !== this.socket || this.state.phase === 'stopped') return;
-      this.socket = null;
+      this.#drop();
       this.#retryLater(ev.reason || (ev.code === 1006 ? 'connection lost' : `closed (${ev.code})`));
     };
   }
@@ -104,7 +141,8 @@ export class Connection {
     const attempt = this.state.attempt + 1;
     const delay = Math.min(MAX_RETRY_MS, FIRST_RETRY_MS * 2 ** (attempt - 1));
     this.#setState({ phase: 'waiting', attempt, retryAtMs: performance.now() + delay, detail });
-    this.timer = setTimeout(() => { this.timer = null; this.#connect(); }, delay);
+    const generation = this.#generation;
+    this.timer = setTimeout(() => { this.timer = null; this.#connect(generation); }, delay);
   }
 
   /** @param {ConnectionState} state */

@@ -7,7 +7,9 @@
 
 import { ApiError } from './api.js';
 import { byId, fmt, isTextEntry, setText } from './dom.js';
-import { DRIVE_KEYS, TeleopDriver, attachJoystick, commandFromKeys, commandFromStick } from './teleop.js';
+import {
+  DRIVE_KEYS, TeleopDriver, announceStop, attachJoystick, commandFromKeys, commandFromStick,
+} from './teleop.js';
 
 /** @typedef {import('./main.js').App} App */
 
@@ -48,7 +50,7 @@ export function setupDrive(app) {
   attachJoystick(byId('joystick'),
     (x, y) => driver.set('stick', commandFromStick(x, y, Number(speed.value), Number(turn.value))),
     () => driver.set('stick', null));
-  byId('drive-stop').addEventListener('click', () => { held.clear(); driver.stop(); });
+  byId('drive-stop').addEventListener('click', () => { held.clear(); driver.stop(); announceStop(); });
 
   // Escape and space work from anywhere; the drive keys only outside text fields.
   addEventListener('keydown', (e) => {
@@ -62,6 +64,7 @@ export function setupDrive(app) {
       e.preventDefault();
       held.clear();
       driver.stop();
+      announceStop();
       return;
     }
     if (!DRIVE_KEYS[e.code] || isTextEntry(e.target) || e.ctrlKey || e.metaKey || e.altKey) return;
@@ -86,6 +89,7 @@ export function setupDrive(app) {
   async function engage() {
     held.clear();
     driver.reset();
+    announceStop();
     try {
       await api.estop();
       app.toast('Emergency stop engaged', 'bad');

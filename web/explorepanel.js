@@ -9,7 +9,6 @@
 
 import { ApiError } from './api.js';
 import { byId, el, fmt, fmtPose, setFacts, setText } from './dom.js';
-import { countCells } from './grid.js';
 
 /** @typedef {import('./main.js').App} App */
 /** @typedef {import('./types.js').ExplorationStatus} ExplorationStatus */
@@ -21,17 +20,16 @@ const SHOWN_TRANSITIONS = 6;
 /**
  * The facts shown for an exploration status.
  * @param {ExplorationStatus} x
- * @param {number | null} mappedM2 the known area of the page's map
  * @returns {Array<[string, string]>}
  */
-export function explorationFacts(x, mappedM2) {
+export function explorationFacts(x) {
   if (!x.available) return [['state', 'not available']];
   /** @type {Array<[string, string]>} */
   const rows = [
     ['state', x.state ? `${x.state}${x.active ? '' : ' (stopped)'}` : 'not started'],
     ['status', typeof x.status_code === 'number' ? STATUS_WORDS[x.status_code] ?? String(x.status_code) : '–'],
     ['frontiers', x.frontiers === undefined ? '–' : String(x.frontiers)],
-    ['mapped', mappedM2 === null ? '–' : `${fmt(mappedM2, 1)} m²`],
+    ['mapped', x.mapped_m2 === undefined ? '–' : `${fmt(x.mapped_m2, 1)} m² free`],
     ...(typeof x.coverage === 'number' ? [/** @type {[string, string]} */ (['coverage', `${fmt(100 * x.coverage, 1)} % of the reachable world`])] : []),
     ['elapsed', x.elapsed_s === undefined ? '–' : `${fmt(x.elapsed_s, 1)} s`],
   ];
@@ -77,9 +75,6 @@ export function setupExploration(app) {
   };
   state.on('frontiers', enableFrontiers);
 
-  let mappedAtVersion = -1;
-  /** @type {number | null} */
-  let mappedM2 = null;
   state.on('status', (s) => {
     const x = s.exploration;
     const active = !!x.active;
@@ -91,13 +86,7 @@ export function setupExploration(app) {
     reason.hidden = x.available;
     setText(reason, NOT_AVAILABLE);
     if (x.available) enableFrontiers();
-    const map = state.map;
-    if (map && map.version !== mappedAtVersion && x.available) {
-      mappedAtVersion = map.version;
-      const c = countCells(map);
-      mappedM2 = (c.free + c.occupied) * map.resolutionM * map.resolutionM;
-    }
-    setFacts(info, explorationFacts(x, mappedM2));
+    setFacts(info, explorationFacts(x));
     info.dataset.state = x.state ?? '';
     info.dataset.active = String(active);
     const recent = (x.transitions ?? []).slice(-SHOWN_TRANSITIONS).reverse();

@@ -168,6 +168,15 @@ function sameTwist(a, b) {
   return a === b || (!!a && !!b && a.vx === b.vx && a.wz === b.wz);
 }
 
+/** The page-wide stop: Space, the Stop button and the e-stop announce it; whatever else drives
+ * the robot from the page (the step response) listens and stops too. */
+export const MOTION_STOP = 'botlab-motion-stop';
+
+/** Announces the page-wide stop. */
+export function announceStop() {
+  dispatchEvent(new Event(MOTION_STOP));
+}
+
 /**
  * The on-screen joystick: drag the knob; it springs back when let go.
  * @param {HTMLElement} pad an element holding one child, the knob
@@ -210,4 +219,14 @@ export function attachJoystick(pad, onMove, onRelease) {
   };
   pad.addEventListener('pointerup', end);
   pad.addEventListener('pointercancel', end);
+  // The capture lost (the panel hidden mid-drag), or the window left: the stick springs back.
+  pad.addEventListener('lostpointercapture', end);
+  const letGo = () => {
+    if (pointer === null) return;
+    pointer = null;
+    place(0, 0);
+    onRelease();
+  };
+  addEventListener('blur', letGo);
+  document.addEventListener('visibilitychange', () => { if (document.hidden) letGo(); });
 }

@@ -8,6 +8,7 @@
 import { byId, fmt, setFacts, setText } from './dom.js';
 import { StripChart, drawChart } from './plots.js';
 import { STEP_SPEED_MPS, analyzeStep, recordStep, stepBlocker } from './stepresponse.js';
+import { MOTION_STOP } from './teleop.js';
 import { PidForm } from './pidform.js';
 
 /** @typedef {import('./main.js').App} App */
@@ -98,8 +99,12 @@ export function setupTuning(app) {
     stepRunning = true;
     runButton.disabled = true;
     setText(stepStatus, 'Driving the step…');
+    // Space, Stop and the e-stop end the step too.
+    const stop = new AbortController();
+    const onStop = () => stop.abort();
+    addEventListener(MOTION_STOP, onStop);
     try {
-      const rec = await recordStep(api, state.telemetry);
+      const rec = await recordStep(api, state.telemetry, { signal: stop.signal });
       const result = analyzeStep(rec.t, rec.cmd, rec.measured, STEP_SPEED_MPS);
       stepCanvas.hidden = false;
       const t0 = rec.t[0] ?? 0;
@@ -134,6 +139,7 @@ export function setupTuning(app) {
       setText(stepStatus, `Step failed: ${e instanceof Error ? e.message : e}`);
       stepStatus.classList.add('error');
     } finally {
+      removeEventListener(MOTION_STOP, onStop);
       stepRunning = false;
       runButton.disabled = false;
     }

@@ -65,6 +65,34 @@ describe('driving and tuning', () => {
     assert.ok(Math.abs(back.x - start.x) < 0.2, `ended at ${back.x}, started at ${start.x}`);
   });
 
+  it('space stops a step response in progress', async () => {
+    const { page } = suite.dash;
+    await page.click('[data-tab="tune"]');
+    const start = await standsStill();
+    await page.click('#step-run');
+    await eventually(async () => {
+      const p = (await status(suite.server.url)).pose;
+      return Math.hypot(p.x - start.x, p.y - start.y) > 0.02;
+    }, { what: 'the step to drive' });
+    // Focus off the button, so Space is the page's stop and does not press it.
+    await page.evaluate(() => /** @type {HTMLElement | null} */ (document.activeElement)?.blur());
+    await page.keyboard.press('Space');
+    await waitForText(page, '#step-status', /stopped/);
+    const stopped = await standsStill();
+    await sleep(800);
+    const later = (await status(suite.server.url)).pose;
+    assert.ok(Math.hypot(later.x - stopped.x, later.y - stopped.y) < 0.01, 'the step drove on after Space');
+    // Back to where it started, for the room the next step needs.
+    await page.click('[data-tab="drive"]');
+    await page.keyboard.down('s');
+    await eventually(async () => {
+      const p = (await status(suite.server.url)).pose;
+      return (p.x - start.x) * Math.cos(start.theta) + (p.y - start.y) * Math.sin(start.theta) < 0;
+    }, { what: 'S to back the robot up to its start' });
+    await page.keyboard.up('s');
+    await standsStill();
+  });
+
   it('the step response: a 0.3 m/s step run from the page, with its rise time and overshoot', async () => {
     const { page } = suite.dash;
     await page.click('[data-tab="tune"]');

@@ -41,19 +41,19 @@ describe('panels', () => {
   });
 
   it('exploration that is not available says so; when it is, its state and progress', () => {
-    assert.deepEqual(explorationFacts({ available: false }, null), [['state', 'not available']]);
+    assert.deepEqual(explorationFacts({ available: false }), [['state', 'not available']]);
     const facts = Object.fromEntries(explorationFacts({
       available: true, active: true, state: 'EXPLORING_MAP', status_code: 0, frontiers: 4, elapsed_s: 12, reason: 'frontiers found',
-      frontier_ms: { mean: 1.25, max: 3 }, blacklist: [], home: { x: 0.3, y: 0.3, theta: 0 }, coverage: 0.875,
-    }, 7.5));
+      frontier_ms: { mean: 1.25, max: 3 }, blacklist: [], home: { x: 0.3, y: 0.3, theta: 0 }, coverage: 0.875, mapped_m2: 7.5,
+    }));
     assert.equal(facts.state, 'EXPLORING_MAP');
     assert.equal(facts.status, 'in progress');
     assert.equal(facts.frontiers, '4');
-    assert.equal(facts.mapped, '7.5 m²');
+    assert.equal(facts.mapped, '7.5 m² free');
     assert.equal(facts.coverage, '87.5 % of the reachable world');
     assert.equal(facts.elapsed, '12.0 s');
     assert.equal(facts.reason, 'frontiers found');
-    assert.equal(explorationFacts({ available: true, active: false, state: null }, null)[0][1], 'not started');
+    assert.equal(explorationFacts({ available: true, active: false, state: null })[0][1], 'not started');
   });
 
   it('rates are events per second over the window', () => {
