@@ -18,6 +18,7 @@ import { setupSlam } from './slampanel.js';
 import { setupExploration } from './explorepanel.js';
 import { setupStatusBar } from './statusbar.js';
 import { resumeLive, runBenchmark } from './bench.js';
+import { STREAMS } from './protocol.js';
 
 /** @typedef {import('./mapview.js').Layer} Layer */
 /** @typedef {import('./mapview.js').ViewMode} ViewMode */
@@ -109,6 +110,8 @@ api.onUnauthorized = () => {
 };
 
 navigation = setupNavigation(app);
+// A delta that does not fit the map held: subscribing to the map again brings a keyframe.
+state.on('desync', () => { if (app.live) connection.subscribe(STREAMS); });
 setupDrive(app);
 setupExploration(app);
 const tuning = setupTuning(app);

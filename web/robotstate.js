@@ -35,6 +35,7 @@ const TRAIL_STEP_M = 0.01;
  * @property {Pose[]} path
  * @property {Frontier[]} frontiers
  * @property {{code: string, message: string}} error an error message from the server
+ * @property {string} desync a delta did not fit the map held: a fresh keyframe is needed
  */
 
 export class RobotState {
@@ -177,16 +178,26 @@ export class RobotState {
       return;
     }
     switch (frame.type) {
-      case 'keyframe':
+      case 'keyframe': {
         this.rates.map.add(nowMs);
+        const replaced = this.map !== null && this.map.epoch !== frame.map.epoch;
         this.map = frame.map;
+        // A new grid (loaded, reset, another server): the old trails and frontiers were drawn
+        // on the old one.
+        if (replaced) this.clearTrails();
+        this.frontiers = null;
         this.revision++;
         this.#emit('map', { full: true, rects: [] });
         break;
+      }
       case 'delta': {
         if (!this.map) return;
         const rects = applyDelta(this.map, frame);
-        if (!rects) { this.badFrames++; return; }
+        if (!rects) {
+          this.badFrames++;
+          this.#emit('desync', `delta for epoch ${frame.epoch} version ${frame.version}`);
+          return;
+        }
         this.rates.map.add(nowMs);
         this.revision++;
         this.#emit('map', { full: false, rects });
@@ -214,9 +225,11 @@ export class RobotState {
     this.revision++;
   }
 
+  /** Clears the trails; the odometry trail is anchored again at the next pose (a pose just
+   * set has not arrived yet). */
   clearTrails() {
     for (const t of Object.values(this.trails)) t.clear();
-    this.mapFromOdom = this.pose && this.odometry ? mapFromOdom(this.pose, this.odometry) : null;
+    this.mapFromOdom = null;
     this.revision++;
   }
 }

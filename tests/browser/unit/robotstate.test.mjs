@@ -24,10 +24,31 @@ describe('robot state', () => {
     assert.deepEqual(events, [{ full: true, rects: [] }, { full: false, rects: [{ x: 16, y: 0, w: 2, h: 1 }] }]);
     assert.equal(s.map?.version, 5);
     assert.deepEqual([...(s.map?.cells.subarray(16, 18) ?? [])], [7, 8]);
-    // A delta of an old epoch is counted, not applied.
+    // A delta of an old epoch is counted, not applied, and asks for a fresh keyframe.
+    /** @type {string[]} */
+    const desyncs = [];
+    s.on('desync', (why) => desyncs.push(why));
     s.handleBinary(encodeDelta(map.epoch + 1, 6, []));
     assert.equal(s.badFrames, 1);
     assert.equal(s.map?.version, 5);
+    assert.equal(desyncs.length, 1);
+  });
+
+  it('a keyframe of a new grid clears the trails and the frontiers drawn on the old one', () => {
+    const s = new RobotState();
+    const map = syntheticMaze(64, 48);
+    s.handleBinary(encodeKeyframe(map));
+    s.handleText(poseMessage({ x: 1, y: 1, theta: 0 }, { x: 0, y: 0, theta: 0 }));
+    s.handleText(JSON.stringify({ type: 'frontiers', frontiers: [{ x: 1, y: 2, size_m: 0.5, path_distance_m: 1 }] }));
+    // The same grid again (a reconnect): the trail stays.
+    s.handleBinary(encodeKeyframe(map));
+    assert.equal(s.trails.slam.length, 1);
+    s.handleBinary(encodeKeyframe({ ...map, epoch: map.epoch + 1 }));
+    assert.equal(s.trails.slam.length, 0);
+    assert.equal(s.frontiers, null);
+    // The odometry trail is anchored again at the next pose.
+    s.handleText(poseMessage({ x: 2, y: 1, theta: 0 }, { x: 5, y: 5, theta: 0 }));
+    assert.deepEqual(s.trails.odometry.at(0), { x: 2, y: 1 });
   });
 
   it('counts bad frames and bad JSON instead of throwing', () => {
