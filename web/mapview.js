@@ -93,10 +93,14 @@ export class MapView {
     this.#bindInput();
     new ResizeObserver(() => this.#resize()).observe(canvas);
     this.#resize();
+    /** The epoch last drawn: a new grid (a loaded map elsewhere) is fitted in any mode. */
+    let epoch = -1;
     state.on('map', ({ full, rects }) => {
       if (!state.map) return;
       this.mapImage.update(state.map, full ? null : rects);
-      if (this.mode === 'fit' || !this.fitted) this.fit();
+      const replaced = state.map.epoch !== epoch;
+      epoch = state.map.epoch;
+      if (this.mode === 'fit' || !this.fitted || replaced) this.fit();
       this.needsRender = true;
     });
   }

@@ -54,8 +54,10 @@ export function setupNavigation(app) {
     mapView.showMarker({ x, y, theta }, false);
     showError(null);
     try {
+      const streamed = state.pathRevision;
       const { path } = await api.goal(x, y, theta);
-      state.setPath(path);
+      // A path streamed meanwhile (a cancel, an e-stop, a re-plan) is newer than this answer.
+      if (state.pathRevision === streamed) state.setPath(path);
     } catch (e) {
       mapView.showMarker({ x, y, theta }, true);
       const text = e instanceof ApiError ? `Goal refused (${e.code}): ${e.message}` : String(e);

@@ -64,6 +64,8 @@ export class RobotState {
     this.pid = null;
     /** @type {Frontier[] | null} null until the server streams frontiers */
     this.frontiers = null;
+    /** Paths streamed so far: a goal's REST answer older than the latest is not drawn. */
+    this.pathRevision = 0;
     this.telemetry = new TelemetryBuffer();
     this.trails = {
       slam: new Trail(TRAIL_POINTS, TRAIL_STEP_M),
@@ -135,6 +137,7 @@ export class RobotState {
       case 'path':
         this.rates.path.add(nowMs);
         this.path = msg.path;
+        this.pathRevision++;
         this.revision++;
         this.#emit('path', msg.path);
         break;
