@@ -126,14 +126,17 @@ export class HeatImage {
   }
 
   /**
-   * Recomputes the distance grid when the map changed, at most once per `minIntervalMs`.
+   * Recomputes the distance grid when the map changed, at most once per `minIntervalMs`; a
+   * new grid (another epoch or size) at once, so the old one's heat is never shown on it.
    * @param {GridMap} map
    * @param {number} nowMs
    * @param {number} [minIntervalMs]
    */
   refresh(map, nowMs, minIntervalMs = 1000) {
-    const stale = map.version !== this.computedVersion || map.epoch !== this.computedEpoch;
-    if (!stale || nowMs - this.lastComputeMs < minIntervalMs) return;
+    const newGrid = map.epoch !== this.computedEpoch
+      || this.canvas?.width !== map.width || this.canvas?.height !== map.height;
+    const stale = newGrid || map.version !== this.computedVersion;
+    if (!stale || (!newGrid && nowMs - this.lastComputeMs < minIntervalMs)) return;
     const t0 = performance.now();
     const dist = obstacleDistanceM(map);
     if (!this.canvas || this.canvas.width !== map.width || this.canvas.height !== map.height) {

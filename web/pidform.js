@@ -79,7 +79,11 @@ export class PidForm {
     const changed = [...this.dirty];
     try {
       const applied = await this.api.putPid(settings);
-      this.dirty.clear();
+      // A field edited again while the request was out keeps its new value (and stays dirty).
+      const now = this.current();
+      for (const p of changed) {
+        if (now && JSON.stringify(valueAt(now, p)) === JSON.stringify(valueAt(settings, p))) this.dirty.delete(p);
+      }
       this.show(applied);
       const what = changed.length ? changed.map((p) => `${p} = ${displayNumberOrValue(valueAt(applied, p))}`).join(', ') : 'all settings';
       this.#status(`Applied ${new Date().toLocaleTimeString()}: ${what}. The server saves them to its --config file when it has one.`, false);
