@@ -58,9 +58,9 @@ pub async fn run(
             loop {
                 match session(p, max_range_m, &events, &health).await {
                     End::Stop => return,
-                    End::Device(reason) => down(&events, &health, reason),
+                    End::Device(reason) => health.went_down(Device::Lidar, &events, reason),
                     End::Port(reason) => {
-                        down(&events, &health, reason);
+                        health.went_down(Device::Lidar, &events, reason);
                         break;
                     }
                 }
@@ -83,17 +83,6 @@ pub async fn run(
     let _ = closed.send(());
 }
 
-fn down(events: &Sender<LinkEvent>, health: &SharedHealth, reason: String) {
-    let was_up = health.get().connected;
-    health.update(|h| {
-        h.connected = false;
-        h.last_error = Some(reason.clone());
-    });
-    if was_up {
-        let _ = events.send(LinkEvent::DeviceDown(Device::Lidar, reason));
-    }
-}
-
 /// Start-up and scanning, until something goes wrong.
 async fn session(
     port: &mut SerialStream,
@@ -108,7 +97,6 @@ async fn session(
     let mut decoder = ScanDecoder::new(max_range_m);
     let mut buf = [0u8; 2048];
     let mut last_rotation = Instant::now();
-    let mut up = false;
     loop {
         let read = tokio::time::timeout(QUIET, port.read(&mut buf)).await;
         let n = match read {
@@ -133,16 +121,8 @@ async fn session(
         }
         if rotations > 0 {
             last_rotation = Instant::now();
-            if !up {
-                up = true;
-                health.update(|h| {
-                    h.connected = true;
-                    h.connects += 1;
-                    h.last_error = None;
-                });
-                if events.send(LinkEvent::DeviceUp(Device::Lidar)).is_err() {
-                    return End::Stop;
-                }
+            if !health.came_up(Device::Lidar, events) {
+                return End::Stop;
             }
         } else if last_rotation.elapsed() > NO_ROTATION {
             return End::Device(format!(
@@ -155,7 +135,6 @@ async fn session(
             h.frames = stats.rotations;
             h.garbage_bytes = stats.garbage_bytes;
             h.corrupt_frames = stats.bad_nodes;
-            h.last_data = Some(Instant::now());
         });
     }
 }

@@ -6,8 +6,10 @@ pub mod lidar;
 pub mod pico;
 pub mod rplidar;
 
+use crate::runtime::link::LinkEvent;
+use std::sync::mpsc::Sender;
 use std::sync::{Arc, Mutex};
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::{SystemTime, UNIX_EPOCH};
 
 /// The robot's devices.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -45,12 +47,8 @@ pub struct PortHealth {
     pub garbage_bytes: u64,
     /// Frames with a bad header or payload checksum (Pico), or bad nodes (lidar).
     pub corrupt_frames: u64,
-    /// Times the port was (re)opened.
-    pub connects: u64,
     /// The last problem.
     pub last_error: Option<String>,
-    /// When data last arrived.
-    pub last_data: Option<Instant>,
     /// What the device said about itself (the lidar's model and health).
     pub identity: Option<String>,
 }
@@ -73,6 +71,38 @@ impl SharedHealth {
         match self.0.lock() {
             Ok(h) => h.clone(),
             Err(poisoned) => poisoned.into_inner().clone(),
+        }
+    }
+
+    /// Whether the device is up.
+    pub fn is_connected(&self) -> bool {
+        let mut connected = false;
+        self.update(|h| connected = h.connected);
+        connected
+    }
+
+    /// The device shows it works: up, and, if it was down, its error cleared and the runtime
+    /// told. False once the runtime is gone.
+    pub fn came_up(&self, device: Device, events: &Sender<LinkEvent>) -> bool {
+        let mut was_up = true;
+        self.update(|h| {
+            was_up = std::mem::replace(&mut h.connected, true);
+            if !was_up {
+                h.last_error = None;
+            }
+        });
+        was_up || events.send(LinkEvent::DeviceUp(device)).is_ok()
+    }
+
+    /// The device stopped working, and why; the runtime is told if it was up.
+    pub fn went_down(&self, device: Device, events: &Sender<LinkEvent>, reason: String) {
+        let mut was_up = false;
+        self.update(|h| {
+            was_up = std::mem::replace(&mut h.connected, false);
+            h.last_error = Some(reason.clone());
+        });
+        if was_up {
+            let _ = events.send(LinkEvent::DeviceDown(device, reason));
         }
     }
 }

@@ -63,12 +63,10 @@ pub async fn run(
             }
             continue;
         }
-        health.update(|h| {
-            h.connects += 1;
-            h.firmware = None;
-        });
+        // Found out again: the Pico may have been flashed meanwhile.
+        health.update(|h| h.firmware = None);
         let mut decoder = Decoder::new();
-        let (mut up, mut ticks_here) = (false, 0u64);
+        let mut ticks_here = 0u64;
         let mut last_tick = Instant::now();
         let mut buf = [0u8; 1024];
         let mut check = tokio::time::interval(Duration::from_millis(50));
@@ -104,18 +102,10 @@ pub async fn run(
                             h.frames = u64::from(stats.frames);
                             h.garbage_bytes = u64::from(stats.garbage_bytes);
                             h.corrupt_frames = u64::from(stats.bad_headers) + u64::from(stats.bad_checksums);
-                            h.last_data = Some(Instant::now());
                         });
                         if ticks > 0 {
                             last_tick = Instant::now();
-                            if !up {
-                                up = true;
-                                health.update(|h| {
-                                    h.connected = true;
-                                    h.last_error = None;
-                                });
-                                let _ = events.send(LinkEvent::DeviceUp(Device::Pico));
-                            }
+                            health.came_up(Device::Pico, &events);
                         }
                     }
                     Err(e) => break format!("read failed: {e}"),
@@ -134,10 +124,9 @@ pub async fn run(
                     None => return,
                 },
                 _ = check.tick() => {
-                    if up && last_tick.elapsed() > SILENT {
-                        up = false;
+                    if health.is_connected() && last_tick.elapsed() > SILENT {
                         let why = format!("no odometry for {} ms", SILENT.as_millis());
-                        go_down(&events, &health, why);
+                        health.went_down(Device::Pico, &events, why);
                         // Whatever the Pico still hears: stop, and again a stop first when
                         // it is back.
                         if greet(&mut writer, last_odometry).await.is_err() {
@@ -147,23 +136,11 @@ pub async fn run(
                 }
             }
         };
-        if up {
-            go_down(&events, &health, reason);
-        } else {
-            health.update(|h| h.last_error = Some(reason));
-        }
+        health.went_down(Device::Pico, &events, reason);
         if wait_or_closed(&mut commands, RETRY).await {
             return;
         }
     }
-}
-
-fn go_down(events: &Sender<LinkEvent>, health: &SharedHealth, reason: String) {
-    health.update(|h| {
-        h.connected = false;
-        h.last_error = Some(reason.clone());
-    });
-    let _ = events.send(LinkEvent::DeviceDown(Device::Pico, reason));
 }
 
 /// A stop, the odometry where it was, the clock.
