@@ -206,6 +206,36 @@ fn stopped(emulator: &mut Emulator) -> Value {
     s
 }
 
+/// One emulator, the server on its ports, both devices up and SLAM running; one at a time.
+struct Rig {
+    emulator: Emulator,
+    server: Server,
+    /// The status once ready.
+    ready: Value,
+    _turn: tokio::sync::MutexGuard<'static, ()>,
+}
+
+async fn rig(emulate_args: &[&str]) -> Rig {
+    let turn = one_at_a_time().await;
+    let emulator = Emulator::start(emulate_args);
+    let server = emulator.serve();
+    let ready = ready(&server).await;
+    Rig {
+        emulator,
+        server,
+        ready,
+        _turn: turn,
+    }
+}
+
+/// The first message the Pico heard since it was (re)connected is a stop.
+fn assert_first_message_is_a_stop(emulator: &mut Emulator) {
+    let first = emulator.event(Duration::from_secs(10), |v| v["event"] == "first_message");
+    assert_eq!(first["message"]["topic"], "MBOT_VEL_CMD", "{first}");
+    assert_eq!(num(&first["message"]["vx"]), 0.0);
+    assert_eq!(num(&first["message"]["wz"]), 0.0);
+}
+
 /// The maze's start, where the map frame's origin is on the real robot.
 const START: (f64, f64) = (0.305, 0.305);
 
@@ -230,14 +260,10 @@ async fn drive_to_a_goal(server: &Server, emulator: &mut Emulator) {
 
 #[tokio::test(flavor = "current_thread")]
 async fn the_server_drives_the_emulated_robot_to_a_goal_through_both_ports() {
-    let _turn = one_at_a_time().await;
-    let mut emulator = Emulator::start(&[]);
-    let server = emulator.serve();
+    let mut rig = rig(&[]).await;
     // The first thing the Pico hears from a new connection is a stop.
-    let first = emulator.event(Duration::from_secs(10), |v| v["event"] == "first_message");
-    assert_eq!(first["message"]["topic"], "MBOT_VEL_CMD", "{first}");
-    assert_eq!(num(&first["message"]["vx"]), 0.0);
-    ready(&server).await;
+    assert_first_message_is_a_stop(&mut rig.emulator);
+    let (emulator, server) = (&mut rig.emulator, &rig.server);
     // Rates are measured over a second.
     let s = server
         .wait_for("the telemetry rate", Duration::from_secs(3), |s| {
@@ -267,15 +293,13 @@ async fn the_server_drives_the_emulated_robot_to_a_goal_through_both_ports() {
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    drive_to_a_goal(&server, &mut emulator).await;
+    drive_to_a_goal(server, emulator).await;
 }
 
 #[tokio::test(flavor = "current_thread")]
 async fn the_stock_firmware_drives_open_loop_and_refuses_gain_changes() {
-    let _turn = one_at_a_time().await;
-    let mut emulator = Emulator::start(&["--stock"]);
-    let server = emulator.serve();
-    ready(&server).await;
+    let mut rig = rig(&["--stock"]).await;
+    let (emulator, server) = (&mut rig.emulator, &rig.server);
     server
         .wait_for("the firmware to be known", Duration::from_secs(5), |s| {
             s["link"]["firmware"] == "stock"
@@ -287,33 +311,26 @@ async fn the_stock_firmware_drives_open_loop_and_refuses_gain_changes() {
     let r = server.put("/api/pid", &changed.to_string()).await;
     assert_eq!(r.status, 409, "{}", r.text());
     assert_eq!(r.error_code(), "stock_firmware");
-    drive_to_a_goal(&server, &mut emulator).await;
+    drive_to_a_goal(server, emulator).await;
 }
 
 #[tokio::test(flavor = "current_thread")]
 async fn unplugging_the_pico_pauses_the_autonomy_and_reconnecting_sends_a_stop_first() {
-    let _turn = one_at_a_time().await;
-    let mut emulator = Emulator::start(&[]);
-    let server = emulator.serve();
-    ready(&server).await;
-    emulator.event(Duration::from_secs(5), |v| v["event"] == "first_message");
+    let mut rig = rig(&[]).await;
+    let (emulator, server) = (&mut rig.emulator, &rig.server);
+    assert_first_message_is_a_stop(emulator);
     emulator.send("unplug pico");
-    goes_down(&server, "connected", Duration::from_secs(2), "pico").await;
+    goes_down(server, "connected", Duration::from_secs(2), "pico").await;
     emulator.send("plug pico");
-    let first = emulator.event(Duration::from_secs(5), |v| v["event"] == "first_message");
-    assert_eq!(first["message"]["topic"], "MBOT_VEL_CMD", "{first}");
-    assert_eq!(num(&first["message"]["vx"]), 0.0);
-    assert_eq!(num(&first["message"]["wz"]), 0.0);
-    comes_back(&server, "connected").await;
-    drive_to_a_goal(&server, &mut emulator).await;
+    assert_first_message_is_a_stop(emulator);
+    comes_back(server, "connected").await;
+    drive_to_a_goal(server, emulator).await;
 }
 
 #[tokio::test(flavor = "current_thread")]
 async fn garbage_and_corrupted_frames_are_counted_and_skipped_without_losing_the_streams() {
-    let _turn = one_at_a_time().await;
-    let mut emulator = Emulator::start(&[]);
-    let server = emulator.serve();
-    let before = ready(&server).await;
+    let mut rig = rig(&[]).await;
+    let (emulator, server, before) = (&mut rig.emulator, &rig.server, &rig.ready);
     emulator.send("garbage pico 600");
     emulator.send("corrupt pico 25");
     emulator.send("garbage lidar 400");
@@ -337,31 +354,27 @@ async fn garbage_and_corrupted_frames_are_counted_and_skipped_without_losing_the
         .await;
     assert_eq!(s["link"]["connected"], true);
     assert_eq!(s["link"]["lidar_connected"], true);
-    drive_to_a_goal(&server, &mut emulator).await;
+    drive_to_a_goal(server, emulator).await;
 }
 
 #[tokio::test(flavor = "current_thread")]
 async fn a_lidar_that_stops_sending_is_reported_within_a_second_and_recovers() {
-    let _turn = one_at_a_time().await;
-    let mut emulator = Emulator::start(&[]);
-    let server = emulator.serve();
-    ready(&server).await;
+    let mut rig = rig(&[]).await;
+    let (emulator, server) = (&mut rig.emulator, &rig.server);
     emulator.send("silence lidar");
-    goes_down(&server, "lidar_connected", Duration::from_secs(1), "lidar").await;
+    goes_down(server, "lidar_connected", Duration::from_secs(1), "lidar").await;
     emulator.send("resume lidar");
-    comes_back(&server, "lidar_connected").await;
+    comes_back(server, "lidar_connected").await;
 }
 
 #[tokio::test(flavor = "current_thread")]
 async fn a_stalled_lidar_motor_is_reported_and_the_lidar_restarted() {
-    let _turn = one_at_a_time().await;
-    let mut emulator = Emulator::start(&[]);
-    let server = emulator.serve();
-    ready(&server).await;
+    let mut rig = rig(&[]).await;
+    let (emulator, server) = (&mut rig.emulator, &rig.server);
     emulator.send("stall lidar");
-    goes_down(&server, "lidar_connected", Duration::from_secs(3), "motor").await;
+    goes_down(server, "lidar_connected", Duration::from_secs(3), "motor").await;
     emulator.send("resume lidar");
-    let s = comes_back(&server, "lidar_connected").await;
+    let s = comes_back(server, "lidar_connected").await;
     let scans = s["slam"]["scans"].as_u64().unwrap_or(0);
     server
         .wait_for("scans to flow again", Duration::from_secs(3), |s| {
@@ -372,29 +385,25 @@ async fn a_stalled_lidar_motor_is_reported_and_the_lidar_restarted() {
 
 #[tokio::test(flavor = "current_thread")]
 async fn the_emulated_pico_stops_the_motors_when_the_server_dies() {
-    let _turn = one_at_a_time().await;
-    let mut emulator = Emulator::start(&[]);
-    let mut server = emulator.serve();
-    ready(&server).await;
-    drive_off(&server, &mut emulator).await;
-    signal(&mut server, "-KILL");
+    let mut rig = rig(&[]).await;
+    let (emulator, server) = (&mut rig.emulator, &mut rig.server);
+    drive_off(server, emulator).await;
+    signal(server, "-KILL");
     // The firmware's 250 ms command timeout, and the wheels' spin-down.
     tokio::time::sleep(Duration::from_millis(600)).await;
-    stopped(&mut emulator);
+    stopped(emulator);
 }
 
 #[tokio::test(flavor = "current_thread")]
 async fn a_server_that_shuts_down_leaves_the_robot_stopped_and_the_lidar_motor_off() {
-    let _turn = one_at_a_time().await;
-    let mut emulator = Emulator::start(&["--stock"]);
-    let mut server = emulator.serve();
-    ready(&server).await;
+    let mut rig = rig(&["--stock"]).await;
+    let (emulator, server) = (&mut rig.emulator, &mut rig.server);
     assert_eq!(emulator.status()["lidar_motor"], true);
-    drive_off(&server, &mut emulator).await;
-    signal(&mut server, "-TERM");
+    drive_off(server, emulator).await;
+    signal(server, "-TERM");
     // The stock firmware has no command timeout: only the server's last stop halts it this
     // soon (its timesync rule would take a second).
     tokio::time::sleep(Duration::from_millis(400)).await;
-    let s = stopped(&mut emulator);
+    let s = stopped(emulator);
     assert_eq!(s["lidar_motor"], false, "the lidar's motor is still on");
 }

@@ -9,7 +9,7 @@ import { readFileSync, readdirSync, writeFileSync } from 'node:fs';
 import path from 'node:path';
 import {
   ARTIFACTS, REPO, VIEWPORT, dashboardFixture, eventually, mapTransform, rest, screenshot, status,
-  unexpectedErrors, waitForText,
+  unexpectedErrors, waitForText, worldAt,
 } from './harness.mjs';
 
 const suite = dashboardFixture(3);
@@ -97,23 +97,16 @@ describe('the dashboard', () => {
     await page.click('[data-view="free"]');
     const before = await mapTransform(page);
     const at = { px: before.box.x + before.box.width * 0.4, py: before.box.y + before.box.height * 0.6 };
-    const worldAt = async (/** @type {number} */ px, /** @type {number} */ py) => {
-      await page.mouse.move(px, py);
-      return page.evaluate(() => {
-        const d = /** @type {HTMLElement} */ (document.getElementById('readout')).dataset;
-        return { x: Number(d.x), y: Number(d.y) };
-      });
-    };
-    const w0 = await worldAt(at.px, at.py);
+    const w0 = await worldAt(page, at.px, at.py);
     await page.mouse.wheel(0, -300);
     await eventually(async () => (await mapTransform(page)).pxPerM > before.pxPerM * 1.3, { what: 'the wheel to zoom in' });
-    const w1 = await worldAt(at.px, at.py);
+    const w1 = await worldAt(page, at.px, at.py);
     assert.ok(Math.hypot(w1.x - w0.x, w1.y - w0.y) < 0.01, `the point under the pointer moved: ${JSON.stringify([w0, w1])}`);
     await page.mouse.move(at.px, at.py);
     await page.mouse.down();
     await page.mouse.move(at.px + 120, at.py + 60, { steps: 6 });
     await page.mouse.up();
-    const w2 = await worldAt(at.px + 120, at.py + 60);
+    const w2 = await worldAt(page, at.px + 120, at.py + 60);
     assert.ok(Math.hypot(w2.x - w0.x, w2.y - w0.y) < 0.01, `the drag did not carry the map: ${JSON.stringify([w0, w2])}`);
     assert.equal(await page.getAttribute('[data-view="free"]', 'aria-pressed'), 'true');
     // The obstacle-distance layer, computed in the page: reddish near the walls.
@@ -136,7 +129,7 @@ describe('the dashboard', () => {
     await page.click('[data-view="follow"]');
     await page.waitForTimeout(200);
     const pose = (await status(suite.server.url)).pose;
-    const middle = await worldAt(before.box.x + before.box.width / 2, before.box.y + before.box.height / 2);
+    const middle = await worldAt(page, before.box.x + before.box.width / 2, before.box.y + before.box.height / 2);
     assert.ok(Math.hypot(middle.x - pose.x, middle.y - pose.y) < 0.05, `the view's middle ${JSON.stringify(middle)} is not the robot ${JSON.stringify(pose)}`);
     await page.click('[data-view="fit"]');
   });
@@ -146,14 +139,7 @@ describe('the dashboard', () => {
     await page.click('[data-view="free"]');
     const before = await mapTransform(page);
     const mid = { x: before.box.x + before.box.width * 0.5, y: before.box.y + before.box.height * 0.5 };
-    const worldAt = async (/** @type {number} */ px, /** @type {number} */ py) => {
-      await page.mouse.move(px, py);
-      return page.evaluate(() => {
-        const d = /** @type {HTMLElement} */ (document.getElementById('readout')).dataset;
-        return { x: Number(d.x), y: Number(d.y) };
-      });
-    };
-    const w0 = await worldAt(mid.x, mid.y);
+    const w0 = await worldAt(page, mid.x, mid.y);
     const navBefore = (await status(suite.server.url)).navigation;
     // Real multi-touch, as a phone's fingers: Chromium turns it into touch pointer events.
     const cdp = await page.context().newCDPSession(page);
@@ -171,14 +157,14 @@ describe('the dashboard', () => {
       return t.pxPerM > before.pxPerM * 1.8 ? t : null;
     }, { what: 'the pinch to zoom in about 2×' });
     assert.ok(after.pxPerM < before.pxPerM * 2.2, `zoomed ${after.pxPerM / before.pxPerM}×`);
-    const w1 = await worldAt(mid.x, mid.y);
+    const w1 = await worldAt(page, mid.x, mid.y);
     assert.ok(Math.hypot(w1.x - w0.x, w1.y - w0.y) < 0.02, `the point between the fingers moved: ${JSON.stringify([w0, w1])}`);
     // Both fingers slide 90 px right: the map goes with them.
     await fingers('touchStart', 50);
     for (let shift = 15; shift <= 90; shift += 15) await fingers('touchMove', 50, shift);
     await fingers('touchEnd', 50, 90);
     await cdp.detach();
-    const w2 = await worldAt(mid.x + 90, mid.y);
+    const w2 = await worldAt(page, mid.x + 90, mid.y);
     assert.ok(Math.hypot(w2.x - w1.x, w2.y - w1.y) < 0.02, `the map did not follow the fingers: ${JSON.stringify([w1, w2])}`);
     const navAfter = (await status(suite.server.url)).navigation;
     assert.deepEqual([navAfter.state, navAfter.goal], [navBefore.state, navBefore.goal], 'a pinch is not a click');

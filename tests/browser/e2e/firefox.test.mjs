@@ -9,7 +9,7 @@ import assert from 'node:assert/strict';
 import { existsSync, mkdirSync } from 'node:fs';
 import path from 'node:path';
 import puppeteer from 'puppeteer-core';
-import { ARTIFACTS, VIEWPORT, eventually, rest, startServer, status } from './harness.mjs';
+import { ARTIFACTS, VIEWPORT, eventually, mapTransform, rest, startServer, status } from './harness.mjs';
 
 const FIREFOX = process.env.FIREFOX ?? '/usr/bin/firefox-esr';
 // The maze's corridor above the start (see navigate.test.mjs).
@@ -71,21 +71,7 @@ describe('the dashboard in Firefox', { skip: !existsSync(FIREFOX) && `no ${FIREF
   it('a click on a free cell sends a goal and the robot drives towards it', async () => {
     await page.click('[data-view="free"]');
     await page.click('#fit');
-    const box = await (await page.$('#map'))?.boundingBox();
-    assert.ok(box);
-    /** The world point under page point (px, py), from the cursor readout. */
-    const read = async (/** @type {number} */ px, /** @type {number} */ py) => {
-      await page.mouse.move(px, py);
-      return page.evaluate(() => {
-        const d = /** @type {HTMLElement} */ (document.getElementById('readout')).dataset;
-        return { x: Number(d.x), y: Number(d.y) };
-      });
-    };
-    const p0 = { px: box.x + box.width * 0.3, py: box.y + box.height * 0.7 };
-    const p1 = { px: box.x + box.width * 0.7, py: box.y + box.height * 0.3 };
-    const w0 = await read(p0.px, p0.py), w1 = await read(p1.px, p1.py);
-    const px = p0.px + (UP_THE_CORRIDOR.x - w0.x) * (p1.px - p0.px) / (w1.x - w0.x);
-    const py = p0.py + (UP_THE_CORRIDOR.y - w0.y) * (p1.py - p0.py) / (w1.y - w0.y);
+    const { px, py } = (await mapTransform(page)).toPage(UP_THE_CORRIDOR.x, UP_THE_CORRIDOR.y);
     const start = (await status(server.url)).pose;
     const d0 = Math.hypot(start.x - UP_THE_CORRIDOR.x, start.y - UP_THE_CORRIDOR.y);
     await page.mouse.click(px, py);

@@ -182,25 +182,52 @@ export async function eventually(fn, { timeoutMs = 10000, intervalMs = 100, what
   }
 }
 
+/** A Chromium (playwright-core) or Firefox (puppeteer-core) page. */
+/** @typedef {import('playwright-core').Page | import('puppeteer-core').Page} AnyPage */
+
 /**
- * The map's transform, measured as a person would: hover two points and read the cursor
- * readout's world coordinates. Returns page-coordinate ↔ world converters.
- * @param {import('playwright-core').Page} page
+ * The world point under page point (px, py), read as a person would: hover it and read the
+ * cursor readout.
+ * @param {AnyPage} page
+ * @param {number} px
+ * @param {number} py
+ * @returns {Promise<{x: number, y: number}>}
+ */
+export async function worldAt(page, px, py) {
+  await page.mouse.move(px, py);
+  const read = () => {
+    const d = /** @type {HTMLElement} */ (document.getElementById('readout')).dataset;
+    return { x: Number(d.x), y: Number(d.y) };
+  };
+  return evaluate(page, read);
+}
+
+/**
+ * Runs `fn` in the page. The two libraries' `evaluate` overloads do not unify; both take a
+ * plain function.
+ * @template T
+ * @param {AnyPage} page
+ * @param {() => T} fn
+ * @returns {Promise<T>}
+ */
+function evaluate(page, fn) {
+  return /** @type {import('playwright-core').Page} */ (page).evaluate(fn);
+}
+
+/**
+ * The map's transform, measured with `worldAt` at two points. Returns page-coordinate ↔ world
+ * converters.
+ * @param {AnyPage} page
  */
 export async function mapTransform(page) {
-  const box = await page.locator('#map').boundingBox();
+  const box = await evaluate(page, () => {
+    const r = document.getElementById('map')?.getBoundingClientRect();
+    return r && r.width > 0 ? { x: r.x, y: r.y, width: r.width, height: r.height } : null;
+  });
   if (!box) throw new Error('the map canvas is not visible');
-  /** @param {number} px @param {number} py */
-  const read = async (px, py) => {
-    await page.mouse.move(px, py);
-    return page.evaluate(() => {
-      const d = /** @type {HTMLElement} */ (document.getElementById('readout')).dataset;
-      return { x: Number(d.x), y: Number(d.y) };
-    });
-  };
   const p0 = { px: box.x + box.width * 0.3, py: box.y + box.height * 0.7 };
   const p1 = { px: box.x + box.width * 0.7, py: box.y + box.height * 0.3 };
-  const w0 = await read(p0.px, p0.py), w1 = await read(p1.px, p1.py);
+  const w0 = await worldAt(page, p0.px, p0.py), w1 = await worldAt(page, p1.px, p1.py);
   const kx = (p1.px - p0.px) / (w1.x - w0.x), ky = (p1.py - p0.py) / (w1.y - w0.y);
   return {
     box,
