@@ -344,6 +344,7 @@ impl Runtime {
             explore_seen: (u64::MAX, u64::MAX, i64::MIN),
             home: None,
             control_steps: 0,
+            map_measures: None,
             rate_mark: (Instant::now(), 0, 0.0),
             last_status: Instant::now(),
         };
@@ -433,6 +434,8 @@ struct RobotLoop {
     /// The first SLAM pose: exploration's home.
     home: Option<Pose2>,
     control_steps: u64,
+    /// The map's free area and coverage, and the map (epoch, version) they were measured on.
+    map_measures: Option<((u64, u64), MapMeasures)>,
     rate_mark: (Instant, u64, f64),
     last_status: Instant,
 }
@@ -663,26 +666,19 @@ impl RobotLoop {
                         "the stock firmware has no gain topics (its loop is open): only the path follower's settings can change",
                     ))
                 } else {
-                    Ok(())
+                    settings
+                        .firmware
+                        .validate()
+                        .and_then(|()| validate_motion(&settings.motion))
+                        .map_err(|m| RuntimeError::new(ErrorKind::BadRequest, "invalid_gains", m))
                 };
-                let result = result
-                    .and_then(|()| {
-                        settings.firmware.validate().map_err(|m| {
-                            RuntimeError::new(ErrorKind::BadRequest, "invalid_gains", m)
-                        })
-                    })
-                    .and_then(|()| {
-                        validate_motion(&settings.motion).map_err(|m| {
-                            RuntimeError::new(ErrorKind::BadRequest, "invalid_gains", m)
-                        })
-                    })
-                    .map(|()| {
-                        self.link
-                            .send(Message::Gains(settings.firmware.to_message()));
-                        self.nav.set_motion(settings.motion.clone(), self.pose());
-                        self.pid.send_replace(settings.clone());
-                        settings
-                    });
+                let result = result.map(|()| {
+                    self.link
+                        .send(Message::Gains(settings.firmware.to_message()));
+                    self.nav.set_motion(settings.motion.clone(), self.pose());
+                    self.pid.send_replace(settings.clone());
+                    settings
+                });
                 self.answer(reply, result);
             }
             Request::SlamMode(mode, reply) => {
@@ -1005,18 +1001,33 @@ impl RobotLoop {
         }
     }
 
-    fn exploration_status(&self) -> state::ExplorationStatus {
+    /// The map's free area and coverage, measured once per map version.
+    fn map_measures(&mut self) -> MapMeasures {
+        let Some(map) = &self.latest_map else {
+            return MapMeasures::default();
+        };
+        let key = (map.epoch, map.version);
+        if let Some((k, m)) = self.map_measures {
+            if k == key {
+                return m;
+            }
+        }
+        let g = &map.grid;
+        let free = g.cells().iter().filter(|&&c| is_free(c)).count();
+        let measures = MapMeasures {
+            mapped_m2: free as f64 * g.resolution_m() * g.resolution_m(),
+            coverage: self.link.reachable_area().map(|area| area.coverage(g)),
+        };
+        self.map_measures = Some((key, measures));
+        measures
+    }
+
+    fn exploration_status(&self, measures: MapMeasures) -> state::ExplorationStatus {
         let now_s = self.link.now_us() as f64 * 1e-6;
-        let map = self.latest_map.as_ref().map(|m| &m.grid);
-        let mapped_m2 = map.map_or(0.0, |g| {
-            let free = g.cells().iter().filter(|&&c| is_free(c)).count();
-            free as f64 * g.resolution_m() * g.resolution_m()
-        });
-        let coverage = self
-            .link
-            .reachable_area()
-            .zip(map)
-            .map(|(area, g)| area.coverage(g));
+        let MapMeasures {
+            mapped_m2,
+            coverage,
+        } = measures;
         let Some(e) = &self.explorer else {
             return state::ExplorationStatus {
                 available: true,
@@ -1075,6 +1086,7 @@ impl RobotLoop {
         } else {
             rate
         };
+        let measures = self.map_measures();
         let status = Status {
             time_s: self.link.now_us() as f64 * 1e-6,
             link: self.link.health(),
@@ -1082,7 +1094,7 @@ impl RobotLoop {
             pose: self.pose().into(),
             truth: self.truth.last().map(|t| t.pose.into()),
             navigation: self.nav.status().clone(),
-            exploration: self.exploration_status(),
+            exploration: self.exploration_status(measures),
             estop: self.estop,
             paused: self.paused(),
             teleop: self.teleop.is_some(),
@@ -1092,6 +1104,15 @@ impl RobotLoop {
         };
         self.publishers.status.send_replace(status);
     }
+}
+
+/// What the status says of the map as a whole.
+#[derive(Debug, Clone, Copy, Default)]
+struct MapMeasures {
+    /// Area known as free, m².
+    mapped_m2: f64,
+    /// Share of the world's reachable free space known as free (a simulator only).
+    coverage: Option<f64>,
 }
 
 /// Drops samples older than the history window.
