@@ -196,7 +196,11 @@ fn read_loop(
             continue;
         };
         loop {
-            if lock(shared).quit || pick(&mut lock(shared)).port.is_none() {
+            let unplugged = {
+                let mut s = lock(shared);
+                s.quit || pick(&mut s).port.is_none()
+            };
+            if unplugged {
                 break;
             }
             match port.read(&mut buf) {
@@ -314,7 +318,6 @@ fn answer_lidar(shared: &Shared, command: Option<Command>) {
         .concat(),
         Some(Command::Scan) => {
             s.scanning = true;
-            s.lidar.greeted = false;
             Descriptor::SCAN.encode().to_vec()
         }
         Some(Command::Stop | Command::Reset) => {
