@@ -7,18 +7,19 @@
 mod support;
 
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc::{channel, Receiver};
+use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
-use support::Server;
+use support::{stdout_lines, Server};
 
 /// A running `botlab emulate`: commands in on stdin, JSON events out.
 struct Emulator {
     child: Child,
     stdin: ChildStdin,
-    events: Receiver<Value>,
+    /// Its stdout: JSON lines.
+    events: Receiver<String>,
     pico: PathBuf,
     lidar: PathBuf,
     _dir: TempDir,
@@ -53,31 +54,19 @@ impl Emulator {
             .spawn()
             .expect("botlab emulate starts");
         let stdin = child.stdin.take().expect("stdin is piped");
-        let stdout = child.stdout.take().expect("stdout is piped");
-        let (tx, events) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                let Ok(v) = serde_json::from_str::<Value>(&line) else {
-                    continue;
-                };
-                if tx.send(v).is_err() {
-                    break;
-                }
-            }
-        });
-        let first = events
-            .recv_timeout(Duration::from_secs(30))
-            .expect("the emulator prints its ports");
-        let path = |k: &str| PathBuf::from(first[k].as_str().expect("a port path"));
-        Emulator {
-            pico: path("pico"),
-            lidar: path("lidar"),
+        let events = stdout_lines(&mut child);
+        let mut emulator = Emulator {
+            pico: PathBuf::new(),
+            lidar: PathBuf::new(),
             child,
             stdin,
             events,
             _dir: TempDir(dir),
-        }
+        };
+        let ports = emulator.event(Duration::from_secs(30), |v| v["pico"].is_string());
+        let path = |k: &str| PathBuf::from(ports[k].as_str().expect("a port path"));
+        (emulator.pico, emulator.lidar) = (path("pico"), path("lidar"));
+        emulator
     }
 
     fn send(&mut self, command: &str) {
@@ -91,8 +80,10 @@ impl Emulator {
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.events.recv_timeout(left) {
-                Ok(v) if matches(&v) => return v,
-                Ok(_) => {}
+                Ok(line) => match serde_json::from_str::<Value>(&line) {
+                    Ok(v) if matches(&v) => return v,
+                    _ => {}
+                },
                 Err(e) => panic!("no such event from the emulator within {limit:?}: {e}"),
             }
         }

@@ -38,16 +38,7 @@ impl Server {
             .stderr(Stdio::inherit())
             .spawn()
             .expect("botlab starts");
-        let stdout = child.stdout.take().expect("stdout is piped");
-        let (tx, rx) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines() {
-                let Ok(line) = line else { break };
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
+        let rx = stdout_lines(&mut child);
         let first = match rx.recv_timeout(Duration::from_secs(30)) {
             Ok(line) => line,
             Err(e) => {
@@ -217,6 +208,21 @@ impl Server {
         WsClient::connect(self.addr, &path)
             .unwrap_or_else(|e| panic!("the WebSocket did not connect: {e}"))
     }
+}
+
+/// A child's stdout, line by line, read on a thread of its own.
+pub fn stdout_lines(child: &mut Child) -> Receiver<String> {
+    let stdout = child.stdout.take().expect("stdout is piped");
+    let (tx, rx) = channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
 }
 
 impl Drop for Server {
