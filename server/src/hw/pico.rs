@@ -75,7 +75,7 @@ pub async fn run(
                 read = reader.read(&mut buf) => match read {
                     Ok(0) => break "the port closed".to_string(),
                     Ok(n) => {
-                        let (mut sent, mut ticks, mut ours) = (true, 0, false);
+                        let (mut ticks, mut ours) = (0, false);
                         decoder.feed(&buf[..n], |msg| {
                             match msg {
                                 Message::Odometry(p) => {
@@ -85,11 +85,11 @@ pub async fn run(
                                 Message::Telemetry(_) => ours = true,
                                 _ => {}
                             }
-                            sent &= events.send(LinkEvent::Telemetry(msg)).is_ok();
+                            // The runtime may be gone already while its link, still to be
+                            // dropped, has the last stop to send: the task ends with the
+                            // link's commands, not with the events.
+                            let _ = events.send(LinkEvent::Telemetry(msg));
                         });
-                        if !sent {
-                            return;
-                        }
                         ticks_here += ticks;
                         let stats = decoder.stats();
                         health.update(|h| {
