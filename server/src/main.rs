@@ -80,6 +80,9 @@ enum Command {
         /// Keep the ground truth's stamps (by default it is re-timed at its constant rate).
         #[arg(long)]
         keep_truth_stamps: bool,
+        /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).
+        #[arg(long)]
+        slam_config: Option<PathBuf>,
         /// Print one JSON object instead of the table.
         #[arg(long)]
         json: bool,
@@ -93,6 +96,12 @@ enum Command {
         /// Number of particles.
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         particles: Option<u32>,
+        /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).
+        #[arg(long)]
+        slam_config: Option<PathBuf>,
+        /// Write the poses here (`time_us x y theta` lines).
+        #[arg(long)]
+        out_poses: Option<PathBuf>,
         /// Print one JSON object instead of the table.
         #[arg(long)]
         json: bool,
@@ -382,6 +391,7 @@ fn main() -> ExitCode {
             global,
             compare_map,
             keep_truth_stamps,
+            slam_config,
             json,
         } => cli::slam::run(cli::slam::SlamArgs {
             log,
@@ -395,14 +405,24 @@ fn main() -> ExitCode {
             global,
             compare_map,
             keep_truth_stamps,
+            slam_config,
             json,
         }),
         Command::Relations {
             log,
             relations,
             particles,
+            slam_config,
+            out_poses,
             json,
-        } => cli::relations::run(&log, &relations, particles.map(|n| n as usize), json),
+        } => cli::relations::run(cli::relations::RelationsArgs {
+            log,
+            relations,
+            particles: particles.map(|n| n as usize),
+            slam_config,
+            out_poses,
+            json,
+        }),
         Command::PfBench {
             particles,
             threads,

@@ -1,13 +1,29 @@
 //! `botlab relations LOG RELATIONS`: full SLAM over a CARMEN log, scored with the Freiburg
 //! benchmark's relations metric.
 
-use super::slam::{grid_around, initial_pose, load_log, replay};
+use super::slam::{grid_around, initial_pose, load_log, load_slam_config, replay, write_poses};
 use crate::files::read_text;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{parse_relations, relations_error, Summary};
-use robot_core::slam::{SlamConfig, SlamMode, Start};
+use robot_core::slam::{SlamMode, Start};
 use serde::Serialize;
-use std::path::Path;
+use std::path::PathBuf;
+
+/// What `botlab relations` was asked to do.
+pub struct RelationsArgs {
+    /// The CARMEN log.
+    pub log: PathBuf,
+    /// The relations file.
+    pub relations: PathBuf,
+    /// Particle count.
+    pub particles: Option<usize>,
+    /// A TOML file of SLAM parameters.
+    pub slam_config: Option<PathBuf>,
+    /// Where to write the poses.
+    pub out_poses: Option<PathBuf>,
+    /// Print JSON.
+    pub json: bool,
+}
 
 #[derive(Serialize)]
 struct MeanStd {
@@ -37,20 +53,16 @@ struct Report {
 }
 
 /// Runs `botlab relations`.
-pub fn run(
-    log_path: &Path,
-    relations_path: &Path,
-    particles: Option<usize>,
-    json: bool,
-) -> Result<bool> {
+pub fn run(args: RelationsArgs) -> Result<bool> {
+    let (log_path, relations_path) = (&args.log, &args.relations);
     let relations = parse_relations(&read_text(relations_path)?)
         .with_context(|| format!("{}: invalid relations", relations_path.display()))?;
     if relations.is_empty() {
         bail!("{}: no relations", relations_path.display());
     }
     let log = load_log(log_path, None, true)?;
-    let mut config = SlamConfig::default();
-    if let Some(n) = particles {
+    let mut config = load_slam_config(args.slam_config.as_deref())?;
+    if let Some(n) = args.particles {
         config.filter.particles = n;
     }
     config.validate()?;
@@ -66,6 +78,9 @@ pub fn run(
         map,
         Start::At(initial_pose(&log)?),
     );
+    if let Some(path) = &args.out_poses {
+        write_poses(path, &result.replay.estimates)?;
+    }
     let error = relations_error(&result.replay.estimates, &relations).with_context(|| {
         format!(
             "no relation of {} matches a scan of {}",
@@ -83,7 +98,7 @@ pub fn run(
         data_s: result.data_s,
         realtime_factor: result.data_s / result.wall_s.max(1e-9),
     };
-    if json {
+    if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(

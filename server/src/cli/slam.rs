@@ -1,7 +1,7 @@
 //! `botlab slam LOG`: replays a log through SLAM in one of the course's modes and measures the
 //! poses against the log's ground truth (the BotLab report's Table VIII).
 
-use crate::files::{read_bytes, read_map, write_atomically};
+use crate::files::{read_bytes, read_map, read_text, write_atomically};
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{map_agreement, trajectory_error, MapAgreement, TrajectoryError};
 use robot_core::geometry::Pose2;
@@ -39,6 +39,8 @@ pub struct SlamArgs {
     pub compare_map: Option<PathBuf>,
     /// Keep the truth's own stamps instead of re-timing it at its constant rate.
     pub keep_truth_stamps: bool,
+    /// A TOML file of SLAM parameters.
+    pub slam_config: Option<PathBuf>,
     /// Print JSON.
     pub json: bool,
 }
@@ -81,6 +83,32 @@ pub fn load_log(path: &Path, truth: Option<String>, keep_truth_stamps: bool) -> 
         bail!("{}: no odometry", path.display());
     }
     Ok(log)
+}
+
+/// The SLAM parameters of a TOML file (every field optional), or the defaults without one.
+pub fn load_slam_config(path: Option<&Path>) -> Result<SlamConfig> {
+    let Some(path) = path else {
+        return Ok(SlamConfig::default());
+    };
+    let config: SlamConfig = toml::from_str(&read_text(path)?)
+        .with_context(|| format!("{}: invalid SLAM configuration", path.display()))?;
+    config
+        .validate()
+        .with_context(|| format!("{}: invalid SLAM configuration", path.display()))?;
+    Ok(config)
+}
+
+/// Writes one `time_us x y theta` line per pose, atomically.
+pub fn write_poses(path: &Path, poses: &[StampedPose]) -> Result<()> {
+    let mut text = String::from("# time_us x_m y_m theta_rad\n");
+    for p in poses {
+        let _ = writeln!(
+            text,
+            "{} {:.6} {:.6} {:.6}",
+            p.time_us, p.pose.x, p.pose.y, p.pose.theta
+        );
+    }
+    write_atomically(path, text.as_bytes())
 }
 
 /// An empty grid covering a trajectory plus the lidar's reach around it.
@@ -160,7 +188,7 @@ struct Report {
 pub fn run(args: SlamArgs) -> Result<bool> {
     let truth_channel = (args.truth != "none").then(|| args.truth.clone());
     let log = load_log(&args.log, truth_channel, args.keep_truth_stamps)?;
-    let mut config = SlamConfig::default();
+    let mut config = load_slam_config(args.slam_config.as_deref())?;
     if let Some(n) = args.particles {
         config.filter.particles = n;
     }
@@ -207,15 +235,7 @@ pub fn run(args: SlamArgs) -> Result<bool> {
         write_map(path, &result.replay.map)?;
     }
     if let Some(path) = &args.out_poses {
-        let mut text = String::from("# time_us x_m y_m theta_rad\n");
-        for e in &result.replay.estimates {
-            let _ = writeln!(
-                text,
-                "{} {:.6} {:.6} {:.6}",
-                e.time_us, e.pose.x, e.pose.y, e.pose.theta
-            );
-        }
-        write_atomically(path, text.as_bytes())?;
+        write_poses(path, &result.replay.estimates)?;
     }
     let report = Report {
         mode: args.mode.name(),
@@ -283,4 +303,46 @@ fn print_table(r: &Report, error: Option<&TrajectoryError>) {
 pub fn write_map(path: &Path, map: &OccupancyGrid) -> Result<()> {
     write_atomically(path, map.to_map_string().as_bytes())?;
     write_atomically(&path.with_extension("png"), &map.to_png()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_slam_config_file_sets_its_fields_and_bad_ones_are_refused_by_name() {
+        let dir = std::env::temp_dir().join(format!("botlab-slam-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let write = |name: &str, text: &str| {
+            let path = dir.join(name);
+            std::fs::write(&path, text).expect("written");
+            path
+        };
+        assert_eq!(
+            load_slam_config(None).expect("defaults"),
+            SlamConfig::default()
+        );
+        let good = write("good.toml", "close_loops = false\n[motion]\nk2 = 0.01\n");
+        let config = load_slam_config(Some(&good)).expect("valid");
+        assert!(!config.close_loops);
+        assert_eq!(config.motion.k2, 0.01);
+        assert_eq!(config.sensor, SlamConfig::default().sensor);
+        for (name, text) in [
+            ("unknown.toml", "[motion]\nk3 = 1.0\n"),
+            ("invalid.toml", "[sensor]\nsigma_hit_m = 0.0\n"),
+            ("broken.toml", "[motion\n"),
+        ] {
+            let err = format!(
+                "{:#}",
+                load_slam_config(Some(&write(name, text))).expect_err("refused")
+            );
+            assert!(err.contains(name), "{err}");
+        }
+        let missing = format!(
+            "{:#}",
+            load_slam_config(Some(&dir.join("none.toml"))).expect_err("refused")
+        );
+        assert!(missing.contains("none.toml"), "{missing}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
