@@ -16,10 +16,14 @@ fn staff_map(name: &str) -> OccupancyGrid {
     OccupancyGrid::from_map_str(&text).expect("map")
 }
 
+/// A Sweep log with its truth re-timed on the odometry's clock, or at its constant rate when
+/// the robot never moves.
 fn sweep_log(name: &str) -> RobotLog {
     let mut log =
         read_log(&bytes(&format!("lcm/{name}.log")), &LcmChannels::default()).expect("log");
-    log.retime_truth_at_constant_rate();
+    if log.retime_truth_by_odometry().is_err() {
+        log.retime_truth_at_constant_rate();
+    }
     log
 }
 
@@ -80,20 +84,20 @@ fn convex_log_global_localization_finds_the_robot() {
     assert!(error.max_pos_m < 0.05, "after the burn-in: {error:?}");
 }
 
-/// The drive-square log's truth arrives in bursts (stamps up to 1.6 s late); even re-timed at
-/// its constant rate it disagrees with the lidar by a few centimetres where the robot turns,
-/// so these bounds hold what was measured (0.059 and 0.057 m RMS), not the 0.03 target.
+/// The drive-square log's truth arrives in bursts (stamps up to 1.6 s late) and, even at rest
+/// where timing cannot matter, disagrees with the staff map by 1.5–4.5 cm: these bounds hold
+/// what was measured (0.049 and 0.042 m RMS), not the 0.03 and 0.02 targets.
 #[test]
 fn drive_square_log_tracks_the_truth_and_maps_like_the_staff() {
     let name = "sweep_drive_square_10mx10m_5cm";
     let (log, map) = (sweep_log(name), staff_map(name));
     let odometry_only = run(&log, SlamMode::ActionOnly, empty_like(&map));
     let full = run(&log, SlamMode::Full, empty_like(&map));
-    assert!(rms(&log, &full) <= 0.065, "full SLAM {}", rms(&log, &full));
+    assert!(rms(&log, &full) <= 0.055, "full SLAM {}", rms(&log, &full));
     assert!(rms(&log, &full) < rms(&log, &odometry_only));
     let localized = run(&log, SlamMode::LocalizationOnly, map.clone());
     assert!(
-        rms(&log, &localized) <= 0.065,
+        rms(&log, &localized) <= 0.05,
         "localization {}",
         rms(&log, &localized)
     );

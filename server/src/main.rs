@@ -77,9 +77,10 @@ enum Command {
         /// Compare the built map with this one (occupied-cell precision, recall, F1).
         #[arg(long)]
         compare_map: Option<PathBuf>,
-        /// Keep the ground truth's stamps (by default it is re-timed at its constant rate).
-        #[arg(long)]
-        keep_truth_stamps: bool,
+        /// How the ground truth's stamps are taken: re-timed on the odometry's clock, spread at
+        /// a constant rate, or as logged.
+        #[arg(long, value_enum, default_value_t = cli::slam::TruthTiming::Odometry)]
+        truth_timing: cli::slam::TruthTiming,
         /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).
         #[arg(long)]
         slam_config: Option<PathBuf>,
@@ -390,7 +391,7 @@ fn main() -> ExitCode {
             out_poses,
             global,
             compare_map,
-            keep_truth_stamps,
+            truth_timing,
             slam_config,
             json,
         } => cli::slam::run(cli::slam::SlamArgs {
@@ -404,7 +405,7 @@ fn main() -> ExitCode {
             out_poses,
             global,
             compare_map,
-            keep_truth_stamps,
+            truth_timing,
             slam_config,
             json,
         }),

@@ -3,6 +3,9 @@
 
 pub mod carmen;
 pub mod lcm;
+mod truth_timing;
+
+pub use truth_timing::TruthTimingError;
 
 use crate::geometry::{wrap_angle, Pose2};
 use crate::scan::{Beam, LidarScan, StampedPose};
@@ -265,28 +268,6 @@ fn spread_beams(scans: &mut [LidarScan]) {
     }
 }
 
-impl RobotLog {
-    /// Re-times the ground truth at a constant rate, by message index between its first and
-    /// last stamp, for truth published at a fixed rate but stamped on arrival. Returns the
-    /// largest change, µs. (The 2018 Sweep logs' `TRUE_POSE`, ~98 Hz, arrives in bursts: its
-    /// stamps are up to 1.6 s late, and re-timed it agrees with the lidar and the map far
-    /// better.)
-    pub fn retime_truth_at_constant_rate(&mut self) -> i64 {
-        let n = self.truth.len();
-        if n < 2 {
-            return 0;
-        }
-        let (first, last) = (self.truth[0].time_us, self.truth[n - 1].time_us);
-        let mut largest = 0;
-        for (k, pose) in self.truth.iter_mut().enumerate() {
-            let time_us = first + ((last - first) as i128 * k as i128 / (n as i128 - 1)) as i64;
-            largest = largest.max((pose.time_us - time_us).abs());
-            pose.time_us = time_us;
-        }
-        largest
-    }
-}
-
 /// Reads a CARMEN log (ASCII text).
 pub fn read_carmen(bytes: &[u8]) -> Result<RobotLog, LogError> {
     Ok(carmen::robot_log(carmen::text(bytes)?)?)
@@ -383,20 +364,6 @@ mod retiming_tests {
         );
         // A 3.8 s gap is no rotation: the logged times stay.
         assert_eq!(times(&scans[2]), [5_000_000, 5_000_000]);
-    }
-
-    #[test]
-    fn truth_is_retimed_evenly_between_its_ends() {
-        let mut log = RobotLog::default();
-        for t in [0, 10, 500, 505, 510, 50] {
-            log.truth.push(StampedPose {
-                time_us: t,
-                pose: Pose2::default(),
-            });
-        }
-        assert_eq!(log.retime_truth_at_constant_rate(), 500 - 20);
-        let times: Vec<i64> = log.truth.iter().map(|p| p.time_us).collect();
-        assert_eq!(times, [0, 10, 20, 30, 40, 50]);
     }
 }
 

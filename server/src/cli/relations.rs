@@ -1,7 +1,9 @@
 //! `botlab relations LOG RELATIONS`: full SLAM over a CARMEN log, scored with the Freiburg
 //! benchmark's relations metric.
 
-use super::slam::{grid_around, initial_pose, load_log, load_slam_config, replay, write_poses};
+use super::slam::{
+    grid_around, initial_pose, load_log, load_slam_config, replay, write_poses, TruthTiming,
+};
 use crate::files::read_text;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{parse_relations, relations_error, Summary};
@@ -60,7 +62,7 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
     if relations.is_empty() {
         bail!("{}: no relations", relations_path.display());
     }
-    let log = load_log(log_path, None, true)?;
+    let log = load_log(log_path, None, TruthTiming::Stamps)?;
     let mut config = load_slam_config(args.slam_config.as_deref())?;
     if let Some(n) = args.particles {
         config.filter.particles = n;

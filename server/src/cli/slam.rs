@@ -37,8 +37,8 @@ pub struct SlamArgs {
     pub global: bool,
     /// A reference map to compare the built map with (occupied-cell F1).
     pub compare_map: Option<PathBuf>,
-    /// Keep the truth's own stamps instead of re-timing it at its constant rate.
-    pub keep_truth_stamps: bool,
+    /// How the truth's stamps are taken.
+    pub truth_timing: TruthTiming,
     /// A TOML file of SLAM parameters.
     pub slam_config: Option<PathBuf>,
     /// Print JSON.
@@ -55,9 +55,20 @@ pub struct TimedReplay {
     pub data_s: f64,
 }
 
-/// Reads a log, naming the file in errors; the ground truth is re-timed at its constant rate
-/// unless `keep_truth_stamps`.
-pub fn load_log(path: &Path, truth: Option<String>, keep_truth_stamps: bool) -> Result<RobotLog> {
+/// How the ground truth's stamps are taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TruthTiming {
+    /// Each run of the truth's motion timed by the same run of the odometry (falls back to
+    /// the constant rate when the runs do not pair up).
+    Odometry,
+    /// Spread evenly between the first and the last stamp.
+    ConstantRate,
+    /// As logged.
+    Stamps,
+}
+
+/// Reads a log, naming the file in errors, with its ground truth re-timed by `timing`.
+pub fn load_log(path: &Path, truth: Option<String>, timing: TruthTiming) -> Result<RobotLog> {
     let bytes = read_bytes(path)?;
     let channels = LcmChannels {
         truth,
@@ -65,10 +76,24 @@ pub fn load_log(path: &Path, truth: Option<String>, keep_truth_stamps: bool) -> 
     };
     let mut log = read_log(&bytes, &channels)
         .with_context(|| format!("{}: cannot read log", path.display()))?;
-    if !keep_truth_stamps && log.truth.len() > 1 {
-        let moved_us = log.retime_truth_at_constant_rate();
+    if log.truth.len() > 1 && timing != TruthTiming::Stamps {
+        let by_odometry = match timing {
+            TruthTiming::Odometry => Some(log.retime_truth_by_odometry()),
+            _ => None,
+        };
+        let (how, moved_us) = match by_odometry {
+            Some(Ok(moved_us)) => ("on the odometry's clock", moved_us),
+            Some(Err(e)) => {
+                eprintln!(
+                    "{}: {e}; the truth is re-timed at its constant rate",
+                    path.display()
+                );
+                ("at its constant rate", log.retime_truth_at_constant_rate())
+            }
+            None => ("at its constant rate", log.retime_truth_at_constant_rate()),
+        };
         eprintln!(
-            "{}: ground truth re-timed at its constant rate (stamps moved by up to {:.3} s; --keep-truth-stamps to keep them)",
+            "{}: ground truth re-timed {how} (stamps moved by up to {:.3} s; --truth-timing stamps keeps them)",
             path.display(),
             moved_us as f64 * 1e-6
         );
@@ -187,7 +212,7 @@ struct Report {
 /// Runs `botlab slam`.
 pub fn run(args: SlamArgs) -> Result<bool> {
     let truth_channel = (args.truth != "none").then(|| args.truth.clone());
-    let log = load_log(&args.log, truth_channel, args.keep_truth_stamps)?;
+    let log = load_log(&args.log, truth_channel, args.truth_timing)?;
     let mut config = load_slam_config(args.slam_config.as_deref())?;
     if let Some(n) = args.particles {
         config.filter.particles = n;
