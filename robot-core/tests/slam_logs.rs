@@ -1,5 +1,5 @@
 //! SLAM on the course's real logs, measured against their ground truth and staff maps, and on
-//! the start of the MIT CSAIL benchmark log against its relations.
+//! the starts of the MIT CSAIL and Intel benchmark logs against their relations.
 
 use robot_core::eval::{map_agreement, parse_relations, relations_error, trajectory_error};
 use robot_core::grid::OccupancyGrid;
@@ -140,5 +140,46 @@ fn mit_csail_start_beats_odometry_on_the_relations() {
         "{:?} vs {:?}",
         s.translation_m,
         o.translation_m
+    );
+}
+
+#[test]
+fn intel_start_refined_by_scan_matching_meets_the_target() {
+    let log = read_log(&bytes("carmen/intel.log.gz"), &LcmChannels::default()).expect("log");
+    let text = String::from_utf8(bytes("carmen/intel.relations")).expect("text");
+    let relations = parse_relations(&text).expect("relations");
+    let scans = &log.scans[..2500];
+    let t = scans[0].time_span_us().1;
+    let start = pose_at(&log.odometry, t).expect("odometry");
+    let map = OccupancyGrid::around(log.odometry.iter().map(|p| p.pose.position()), 25.0, 0.05)
+        .expect("grid");
+    let run = |refine_window_m| {
+        let config = SlamConfig {
+            refine_window_m,
+            ..SlamConfig::default()
+        };
+        let r = replay(
+            scans,
+            &log.odometry,
+            None,
+            SlamMode::Full,
+            config,
+            map.clone(),
+            Start::At(start),
+        );
+        relations_error(&r.estimates, &relations).expect("relations in range")
+    };
+    let (refined, plain) = (run(Some(0.05)), run(None));
+    assert!(refined.used > 350, "{refined:?}");
+    assert!(
+        refined.translation_m.mean <= 0.07,
+        "{:?}",
+        refined.translation_m
+    );
+    assert!(
+        refined.translation_m.mean < plain.translation_m.mean,
+        "{:?} vs {:?}",
+        refined.translation_m,
+        plain.translation_m
     );
 }

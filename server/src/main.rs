@@ -98,6 +98,7 @@ enum Command {
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         particles: Option<u32>,
         /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).
+        /// Without one, estimates are refined by scan matching (`refine_window_m = 0.05`).
         #[arg(long)]
         slam_config: Option<PathBuf>,
         /// Write the poses here (`time_us x y theta` lines).

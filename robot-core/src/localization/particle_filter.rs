@@ -204,6 +204,16 @@ impl ParticleFilter {
         }
     }
 
+    /// Moves every particle by the rigid motion that takes `from` to `to` (a correction of
+    /// the estimate, applied to the whole cloud).
+    pub fn shift(&mut self, from: Pose2, to: Pose2) {
+        let motion = from.between(to);
+        for p in &mut self.particles {
+            let relative = from.between(p.pose);
+            p.pose = from.compose(motion).compose(relative);
+        }
+    }
+
     /// Moves the particles by odometry alone (action-only mode).
     pub fn predict<M: MotionModel>(&mut self, from: Pose2, to: Pose2, motion: &M) -> Pose2 {
         for p in &mut self.particles {
@@ -353,6 +363,27 @@ mod tests {
 
     fn synthetic_scan(grid: &OccupancyGrid, pose: Pose2, beams: usize) -> LidarScan {
         crate::test_support::synthetic_scan(grid, pose, beams, 0)
+    }
+
+    #[test]
+    fn a_shift_moves_the_cloud_rigidly_with_its_estimate() {
+        let mut filter = ParticleFilter::new(ParticleFilterConfig::default());
+        filter.initialize_at(Pose2::new(1.0, 2.0, 0.5));
+        let (from, to) = (filter.mean_pose(), Pose2::new(1.05, 1.97, 0.52));
+        let before: Vec<Pose2> = filter.particles().iter().map(|p| p.pose).collect();
+        filter.shift(from, to);
+        let after = filter.mean_pose();
+        assert!(
+            after.position().distance_to(to.position()) < 1e-9,
+            "{after:?}"
+        );
+        assert!((after.theta - to.theta).abs() < 1e-9, "{after:?}");
+        // Each particle keeps its place relative to the estimate.
+        for (b, p) in before.iter().zip(filter.particles()) {
+            let (was, is) = (from.between(*b), to.between(p.pose));
+            assert!(was.position().distance_to(is.position()) < 1e-9);
+            assert!((was.theta - is.theta).abs() < 1e-9);
+        }
     }
 
     #[test]

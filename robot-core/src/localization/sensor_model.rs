@@ -222,6 +222,74 @@ impl LikelihoodField {
     }
 }
 
+impl LikelihoodField {
+    /// The field bilinearly interpolated between cell centres: smooth, for refining a pose
+    /// below the cell size.
+    fn lookup_smooth(&self, p: Point2) -> f32 {
+        let x = (p.x - self.origin.x) / self.resolution_m - 0.5;
+        let y = (p.y - self.origin.y) / self.resolution_m - 0.5;
+        if !(x >= 0.0 && y >= 0.0 && x < (self.width - 1) as f64 && y < (self.height - 1) as f64) {
+            return self.floor;
+        }
+        let (x0, y0) = (x as usize, y as usize);
+        let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+        let at = |xx: usize, yy: usize| self.log_p[yy * self.width + xx];
+        let bottom = at(x0, y0) * (1.0 - fx) + at(x0 + 1, y0) * fx;
+        let top = at(x0, y0 + 1) * (1.0 - fx) + at(x0 + 1, y0 + 1) * fx;
+        bottom * (1.0 - fy) + top * fy
+    }
+
+    /// The smooth log-likelihood of `scan` from `pose`.
+    pub fn smooth_log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64 {
+        let (s, c) = pose.theta.sin_cos();
+        let mut total = 0.0f32;
+        for ray in &scan.rays {
+            let end = Point2::new(
+                pose.x + c * ray.end.x - s * ray.end.y,
+                pose.y + s * ray.end.x + c * ray.end.y,
+            );
+            total += self.lookup_smooth(end);
+        }
+        f64::from(total)
+    }
+
+    /// The pose near `guess` (within ± `xy_m` and ± `theta_rad`) that best explains `scan`
+    /// on the smooth field: coordinate steps that halve until they are below a millimetre.
+    pub fn refine(&self, guess: Pose2, scan: &PreparedScan, xy_m: f64, theta_rad: f64) -> Pose2 {
+        let score = |p: Pose2| self.smooth_log_likelihood(p, scan);
+        let (mut best, mut best_score) = (guess, score(guess));
+        let (mut step_xy, mut step_theta) = (xy_m / 2.0, theta_rad / 2.0);
+        while step_xy > 0.001 {
+            let mut improved = false;
+            for (dx, dy, dt) in [
+                (step_xy, 0.0, 0.0),
+                (-step_xy, 0.0, 0.0),
+                (0.0, step_xy, 0.0),
+                (0.0, -step_xy, 0.0),
+                (0.0, 0.0, step_theta),
+                (0.0, 0.0, -step_theta),
+            ] {
+                let p = Pose2::new(best.x + dx, best.y + dy, best.theta + dt);
+                if (p.x - guess.x).abs() > xy_m
+                    || (p.y - guess.y).abs() > xy_m
+                    || (p.theta - guess.theta).abs() > theta_rad
+                {
+                    continue;
+                }
+                let s = score(p);
+                if s > best_score {
+                    (best, best_score, improved) = (p, s, true);
+                }
+            }
+            if !improved {
+                step_xy /= 2.0;
+                step_theta /= 2.0;
+            }
+        }
+        best
+    }
+}
+
 impl SensorModel for LikelihoodField {
     fn log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64 {
         let (s, c) = pose.theta.sin_cos();
@@ -297,6 +365,33 @@ mod tests {
     /// A 4 m × 4 m room at 5 cm with walls on all sides.
     fn room() -> OccupancyGrid {
         crate::test_support::walled_room(80, 80, Point2::new(-2.0, -2.0))
+    }
+
+    #[test]
+    fn refining_an_offset_guess_comes_back_to_the_true_pose() {
+        let grid = room();
+        let truth = Pose2::new(0.3, -0.4, 0.2);
+        let scan = crate::test_support::synthetic_scan(&grid, truth, 180, 0);
+        let prepared = PreparedScan::new(&scan, 0, |_| Some(Pose2::default()), 1, 10.0);
+        let field = LikelihoodField::new(&grid, SensorModelConfig::default());
+        let guess = Pose2::new(0.34, -0.43, 0.215);
+        let refined = field.refine(guess, &prepared, 0.1, 0.01);
+        let (off, left) = (
+            guess.position().distance_to(truth.position()),
+            refined.position().distance_to(truth.position()),
+        );
+        assert!(
+            left < 0.015 && left < off / 3.0,
+            "{refined:?}: {left} m from the truth"
+        );
+        assert!((refined.theta - truth.theta).abs() < 0.01, "{refined:?}");
+        // The window bounds the answer.
+        let bounded = field.refine(guess, &prepared, 0.01, 0.001);
+        assert!((bounded.x - guess.x).abs() <= 0.01 + 1e-12, "{bounded:?}");
+        assert!(
+            (bounded.theta - guess.theta).abs() <= 0.001 + 1e-12,
+            "{bounded:?}"
+        );
     }
 
     #[test]

@@ -65,6 +65,13 @@ pub struct SlamConfig {
     pub loop_closure: LoopClosureConfig,
     /// Whether [`replay`] closes loops in full mode.
     pub close_loops: bool,
+    /// Refine each estimate by scan matching on the smoothed likelihood field within this
+    /// window (metres, and a tenth of it in radians), shifting the particles with it; `None`
+    /// keeps the filter's mean. On the benchmark's SICK logs it keeps the filter from lagging
+    /// and jumping along corridors (at 0.05 m, Intel's relations error is 0.03–0.06 m over four
+    /// seeds where the plain mean gives 0.08–2.1 m); on the MBot's Sweep logs and in the
+    /// simulator the plain mean is a little better (drive-square 0.049 against 0.054 m).
+    pub refine_window_m: Option<f64>,
 }
 
 impl Default for SlamConfig {
@@ -76,6 +83,7 @@ impl Default for SlamConfig {
             filter: ParticleFilterConfig::default(),
             loop_closure: LoopClosureConfig::default(),
             close_loops: true,
+            refine_window_m: None,
         }
     }
 }
@@ -91,7 +99,7 @@ impl SlamConfig {
     pub fn validate(&self) -> Result<(), SlamConfigError> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
         let non_negative = |v: f64| v.is_finite() && v >= 0.0;
-        let checks: [(bool, &'static str); 20] = [
+        let checks: [(bool, &'static str); 21] = [
             (
                 self.mapper.k_hit >= 0 && self.mapper.k_miss >= 0,
                 "mapper.k_hit and k_miss must be ≥ 0",
@@ -177,6 +185,10 @@ impl SlamConfig {
                 self.loop_closure.closure_robust_scale.is_none_or(positive)
                     && positive(self.loop_closure.max_chi2_increase),
                 "loop_closure.closure_robust_scale and max_chi2_increase must be > 0",
+            ),
+            (
+                self.refine_window_m.is_none_or(|w| positive(w) && w <= 1.0),
+                "refine_window_m must be in (0, 1] m",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
@@ -309,8 +321,17 @@ impl Slam {
                 );
                 match &self.field {
                     Some(field) => {
-                        self.filter
-                            .update(last_odom, odom, &prepared, &self.motion, field)
+                        let mean =
+                            self.filter
+                                .update(last_odom, odom, &prepared, &self.motion, field);
+                        match self.config.refine_window_m {
+                            Some(w) => {
+                                let refined = field.refine(mean, &prepared, w, w / 10.0);
+                                self.filter.shift(mean, refined);
+                                refined
+                            }
+                            None => mean,
+                        }
                     }
                     None => {
                         let endpoint = EndpointModel::new(&self.map, c);
@@ -519,6 +540,13 @@ mod tests {
         let mut c = SlamConfig::default();
         c.loop_closure.closure_robust_scale = Some(0.0);
         assert!(c.validate().is_err());
+        for window in [0.0, f64::NAN, 2.0] {
+            let c = SlamConfig {
+                refine_window_m: Some(window),
+                ..SlamConfig::default()
+            };
+            assert!(c.validate().is_err(), "{window}");
+        }
     }
 
     #[test]

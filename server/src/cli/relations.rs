@@ -7,9 +7,14 @@ use super::slam::{
 use crate::files::read_text;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{parse_relations, relations_error, Summary};
-use robot_core::slam::{SlamMode, Start};
+use robot_core::slam::{SlamConfig, SlamMode, Start};
 use serde::Serialize;
 use std::path::PathBuf;
+
+/// Without a SLAM config file, estimates are refined by scan matching within this window:
+/// on the benchmark's SICK logs the filter's plain mean lags and jumps in corridors (see
+/// `SlamConfig::refine_window_m`).
+const BENCHMARK_REFINE_WINDOW_M: f64 = 0.05;
 
 /// What `botlab relations` was asked to do.
 pub struct RelationsArgs {
@@ -63,7 +68,13 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
         bail!("{}: no relations", relations_path.display());
     }
     let log = load_log(log_path, None, TruthTiming::Stamps)?;
-    let mut config = load_slam_config(args.slam_config.as_deref())?;
+    let mut config = match &args.slam_config {
+        Some(path) => load_slam_config(Some(path))?,
+        None => SlamConfig {
+            refine_window_m: Some(BENCHMARK_REFINE_WINDOW_M),
+            ..SlamConfig::default()
+        },
+    };
     if let Some(n) = args.particles {
         config.filter.particles = n;
     }
