@@ -86,13 +86,7 @@ pub fn pose_at(trajectory: &[StampedPose], time_us: i64) -> Option<Pose2> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn stamped(time_us: i64, x: f64, theta: f64) -> StampedPose {
-        StampedPose {
-            time_us,
-            pose: Pose2::new(x, 0.0, theta),
-        }
-    }
+    use crate::test_support::stamped;
 
     #[test]
     fn interpolation_takes_the_short_way_round() {

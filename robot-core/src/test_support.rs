@@ -2,7 +2,7 @@
 
 use crate::geometry::{Point2, Pose2};
 use crate::grid::{is_occupied, Cell, OccupancyGrid};
-use crate::scan::{Beam, LidarScan};
+use crate::scan::{Beam, LidarScan, StampedPose};
 
 /// A free room of `width` × `height` cells at 5 cm with walls along its border, its corner at
 /// `origin`.
@@ -61,5 +61,13 @@ pub(crate) fn synthetic_scan(
         time_us,
         beams,
         max_range_m: 10.0,
+    }
+}
+
+/// A pose at `time_us` on the x axis, heading `theta`.
+pub fn stamped(time_us: i64, x: f64, theta: f64) -> StampedPose {
+    StampedPose {
+        time_us,
+        pose: Pose2::new(x, 0.0, theta),
     }
 }

@@ -239,8 +239,14 @@ impl LikelihoodField {
         bottom * (1.0 - fy) + top * fy
     }
 
-    /// The smooth log-likelihood of `scan` from `pose`.
-    pub fn smooth_log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64 {
+    /// The sum of `lookup` over the end points of `scan` seen from `pose` (generic, so the
+    /// particle filter's lookup stays inlined).
+    fn sum_over_ends(
+        &self,
+        pose: Pose2,
+        scan: &PreparedScan,
+        lookup: impl Fn(&Self, Point2) -> f32,
+    ) -> f64 {
         let (s, c) = pose.theta.sin_cos();
         let mut total = 0.0f32;
         for ray in &scan.rays {
@@ -248,9 +254,14 @@ impl LikelihoodField {
                 pose.x + c * ray.end.x - s * ray.end.y,
                 pose.y + s * ray.end.x + c * ray.end.y,
             );
-            total += self.lookup_smooth(end);
+            total += lookup(self, end);
         }
         f64::from(total)
+    }
+
+    /// The smooth log-likelihood of `scan` from `pose`.
+    pub fn smooth_log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64 {
+        self.sum_over_ends(pose, scan, Self::lookup_smooth)
     }
 
     /// The pose near `guess` (within ± `xy_m` and ± `theta_rad`) that best explains `scan`
@@ -292,16 +303,7 @@ impl LikelihoodField {
 
 impl SensorModel for LikelihoodField {
     fn log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64 {
-        let (s, c) = pose.theta.sin_cos();
-        let mut total = 0.0f32;
-        for ray in &scan.rays {
-            let end = Point2::new(
-                pose.x + c * ray.end.x - s * ray.end.y,
-                pose.y + s * ray.end.x + c * ray.end.y,
-            );
-            total += self.lookup(end);
-        }
-        f64::from(total)
+        self.sum_over_ends(pose, scan, Self::lookup)
     }
 }
 

@@ -207,14 +207,7 @@ impl RobotLog {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::Pose2;
-
-    fn stamped(time_us: i64, x: f64, theta: f64) -> StampedPose {
-        StampedPose {
-            time_us,
-            pose: Pose2::new(x, 0.0, theta),
-        }
-    }
+    use crate::test_support::stamped;
 
     #[test]
     fn truth_is_retimed_evenly_between_its_ends() {
