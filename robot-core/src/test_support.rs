@@ -65,7 +65,7 @@ pub(crate) fn synthetic_scan(
 }
 
 /// A pose at `time_us` on the x axis, heading `theta`.
-pub fn stamped(time_us: i64, x: f64, theta: f64) -> StampedPose {
+pub(crate) fn stamped(time_us: i64, x: f64, theta: f64) -> StampedPose {
     StampedPose {
         time_us,
         pose: Pose2::new(x, 0.0, theta),

@@ -21,9 +21,7 @@ fn staff_map(name: &str) -> OccupancyGrid {
 fn sweep_log(name: &str) -> RobotLog {
     let mut log =
         read_log(&bytes(&format!("lcm/{name}.log")), &LcmChannels::default()).expect("log");
-    if log.retime_truth_by_odometry().is_err() {
-        log.retime_truth_at_constant_rate();
-    }
+    log.retime_truth();
     log
 }
 

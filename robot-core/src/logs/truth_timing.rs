@@ -202,6 +202,15 @@ impl RobotLog {
         }
         Ok(largest)
     }
+
+    /// Re-times the ground truth on the odometry's clock where the runs pair up, else at its
+    /// constant rate. Returns the largest change, µs, and why the odometry could not be used.
+    pub fn retime_truth(&mut self) -> (i64, Option<TruthTimingError>) {
+        match self.retime_truth_by_odometry() {
+            Ok(moved_us) => (moved_us, None),
+            Err(e) => (self.retime_truth_at_constant_rate(), Some(e)),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -287,13 +296,16 @@ mod tests {
             log.truth.push(stamped((t * 1e6) as i64 + 5, 0.0, 0.0));
         }
         let before = log.truth.clone();
-        assert_eq!(
-            log.retime_truth_by_odometry(),
-            Err(TruthTimingError::RunsDiffer {
-                truth: 0,
-                odometry: 2
-            })
-        );
+        let refused = Err(TruthTimingError::RunsDiffer {
+            truth: 0,
+            odometry: 2,
+        });
+        assert_eq!(log.retime_truth_by_odometry(), refused);
         assert_eq!(log.truth, before);
+        // The fallback spreads it at its constant rate instead, and says why.
+        let mut even = log.clone();
+        even.retime_truth_at_constant_rate();
+        assert_eq!(log.retime_truth().1, refused.err());
+        assert_eq!(log.truth, even.truth);
     }
 }

@@ -77,20 +77,15 @@ pub fn load_log(path: &Path, truth: Option<String>, timing: TruthTiming) -> Resu
     let mut log = read_log(&bytes, &channels)
         .with_context(|| format!("{}: cannot read log", path.display()))?;
     if log.truth.len() > 1 && timing != TruthTiming::Stamps {
-        let by_odometry = match timing {
-            TruthTiming::Odometry => Some(log.retime_truth_by_odometry()),
-            _ => None,
-        };
-        let (how, moved_us) = match by_odometry {
-            Some(Ok(moved_us)) => ("on the odometry's clock", moved_us),
-            Some(Err(e)) => {
-                eprintln!(
-                    "{}: {e}; the truth is re-timed at its constant rate",
-                    path.display()
-                );
-                ("at its constant rate", log.retime_truth_at_constant_rate())
-            }
-            None => ("at its constant rate", log.retime_truth_at_constant_rate()),
+        let (how, moved_us) = match timing {
+            TruthTiming::Odometry => match log.retime_truth() {
+                (moved_us, None) => ("on the odometry's clock", moved_us),
+                (moved_us, Some(e)) => {
+                    eprintln!("{}: {e}", path.display());
+                    ("at its constant rate", moved_us)
+                }
+            },
+            _ => ("at its constant rate", log.retime_truth_at_constant_rate()),
         };
         eprintln!(
             "{}: ground truth re-timed {how} (stamps moved by up to {:.3} s; --truth-timing stamps keeps them)",
