@@ -5,7 +5,9 @@ use robot_core::eval::{map_agreement, parse_relations, relations_error, trajecto
 use robot_core::grid::OccupancyGrid;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
 use robot_core::scan::pose_at;
-use robot_core::slam::{replay, Replay, SlamConfig, SlamMode, Start};
+use robot_core::slam::{
+    estimate_scan_latency, replay, Replay, ScanLatencyConfig, SlamConfig, SlamMode, Start,
+};
 
 mod common;
 
@@ -139,6 +141,23 @@ fn mit_csail_start_beats_odometry_on_the_relations() {
         s.translation_m,
         o.translation_m
     );
+}
+
+#[test]
+fn mit_csail_scans_are_stamped_late_and_intel_scans_are_not() {
+    let latency = |name: &str| {
+        let log = read_log(&bytes(name), &LcmChannels::default()).expect("log");
+        estimate_scan_latency(&log.scans, &log.odometry, &ScanLatencyConfig::default())
+            .expect("the robot turns")
+    };
+    let (mit, intel) = (
+        latency("carmen/mit-csail.clf"),
+        latency("carmen/intel.log.gz"),
+    );
+    // MIT's relations themselves agree best with odometry taken 0.1–0.15 s before each scan.
+    assert!((0.08..=0.18).contains(&mit.latency_s), "{mit:?}");
+    assert!(mit.residual_rad < 0.9 * mit.residual_at_zero_rad, "{mit:?}");
+    assert!(intel.latency_s.abs() <= 0.02, "{intel:?}");
 }
 
 #[test]

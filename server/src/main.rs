@@ -81,6 +81,10 @@ enum Command {
         /// a constant rate, or as logged.
         #[arg(long, value_enum, default_value_t = cli::slam::TruthTiming::Odometry)]
         truth_timing: cli::slam::TruthTiming,
+        /// How long after they were measured the scans are stamped, relative to the odometry:
+        /// "auto" estimates it from the log's turns, or give seconds (0 keeps the clocks).
+        #[arg(long, default_value = "auto")]
+        scan_latency: cli::slam::ScanLatency,
         /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).
         #[arg(long)]
         slam_config: Option<PathBuf>,
@@ -101,6 +105,10 @@ enum Command {
         /// Without one, estimates are refined by scan matching (`refine_window_m = 0.05`).
         #[arg(long)]
         slam_config: Option<PathBuf>,
+        /// How long after they were measured the scans are stamped, relative to the odometry:
+        /// "auto" estimates it from the log's turns, or give seconds (0 keeps the clocks).
+        #[arg(long, default_value = "auto")]
+        scan_latency: cli::slam::ScanLatency,
         /// Write the poses here (`time_us x y theta` lines).
         #[arg(long)]
         out_poses: Option<PathBuf>,
@@ -393,6 +401,7 @@ fn main() -> ExitCode {
             global,
             compare_map,
             truth_timing,
+            scan_latency,
             slam_config,
             json,
         } => cli::slam::run(cli::slam::SlamArgs {
@@ -407,6 +416,7 @@ fn main() -> ExitCode {
             global,
             compare_map,
             truth_timing,
+            scan_latency,
             slam_config,
             json,
         }),
@@ -415,6 +425,7 @@ fn main() -> ExitCode {
             relations,
             particles,
             slam_config,
+            scan_latency,
             out_poses,
             json,
         } => cli::relations::run(cli::relations::RelationsArgs {
@@ -422,6 +433,7 @@ fn main() -> ExitCode {
             relations,
             particles: particles.map(|n| n as usize),
             slam_config,
+            scan_latency,
             out_poses,
             json,
         }),

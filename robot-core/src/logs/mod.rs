@@ -290,6 +290,15 @@ pub fn read_log(bytes: &[u8], lcm_channels: &LcmChannels) -> Result<RobotLog, Lo
 const MAX_COORDINATE_M: f64 = 1e6;
 
 impl RobotLog {
+    /// Puts the odometry on the scans' clock when the scans are stamped `latency_us` after
+    /// they were measured (see [`crate::slam::estimate_scan_latency`]): every odometry stamp
+    /// moves later by it, so the odometry at a scan's stamp is the pose it was measured from.
+    pub fn delay_odometry(&mut self, latency_us: i64) {
+        for p in &mut self.odometry {
+            p.time_us = p.time_us.saturating_add(latency_us);
+        }
+    }
+
     /// Drops odometry and truth poses that are not finite or lie absurdly far out (corrupt
     /// data), with a warning: one such pose would otherwise poison every estimate after it.
     pub fn drop_unusable_poses(&mut self) {
@@ -316,6 +325,22 @@ impl RobotLog {
 #[cfg(test)]
 mod retiming_tests {
     use super::*;
+
+    #[test]
+    fn delayed_odometry_pairs_a_late_stamp_with_the_earlier_pose() {
+        let mut log = RobotLog::default();
+        for k in 0..3 {
+            log.odometry.push(StampedPose {
+                time_us: k * 100_000,
+                pose: Pose2::new(k as f64, 0.0, 0.0),
+            });
+        }
+        log.delay_odometry(50_000);
+        let at = |t| crate::scan::pose_at(&log.odometry, t).map(|p| p.x);
+        assert_eq!(at(150_000), Some(1.0));
+        assert_eq!(at(100_000), Some(0.5));
+        assert_eq!(at(0), None);
+    }
 
     #[test]
     fn corrupt_poses_are_dropped_with_a_warning() {

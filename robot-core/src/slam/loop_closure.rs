@@ -220,6 +220,16 @@ fn motion_information(motion: Pose2) -> [f64; 3] {
     ]
 }
 
+/// A 5 cm grid with `points` occupied and a metre of margin around them: the map a scan or a
+/// submap is matched against.
+pub(crate) fn points_grid(points: &[Point2]) -> Option<OccupancyGrid> {
+    let mut grid = OccupancyGrid::around(points.iter().copied(), 1.0, 0.05).ok()?;
+    for p in points {
+        grid.set(grid.cell_of(*p), 100);
+    }
+    Some(grid)
+}
+
 /// Matches robot-frame `points` against world-frame `submap` near `guess`: an exhaustive
 /// coarse search on a wide likelihood field, then a fine one around the best. `None` when the
 /// best match is weak or not unique.
@@ -232,28 +242,7 @@ fn match_scan(
     if points.len() < 30 || submap.len() < 30 {
         return None;
     }
-    let resolution_m = 0.05;
-    let (mut lo, mut hi) = (
-        Point2::new(f64::MAX, f64::MAX),
-        Point2::new(f64::MIN, f64::MIN),
-    );
-    for p in submap {
-        lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
-        hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
-    }
-    let margin = 1.0;
-    let width = ((hi.x - lo.x + 2.0 * margin) / resolution_m).ceil() as usize;
-    let height = ((hi.y - lo.y + 2.0 * margin) / resolution_m).ceil() as usize;
-    let mut grid = OccupancyGrid::new(
-        width,
-        height,
-        resolution_m,
-        Point2::new(lo.x - margin, lo.y - margin),
-    )
-    .ok()?;
-    for p in submap {
-        grid.set(grid.cell_of(*p), 100);
-    }
+    let grid = points_grid(submap)?;
     let field = |sigma_hit_m: f64| {
         LikelihoodField::new(
             &grid,

@@ -2,6 +2,7 @@
 //! (poses from the action model alone), localization-only (on a given map), and full SLAM (the
 //! first scan builds the map; then each scan is localized against the map and added to it).
 
+pub mod latency;
 pub mod loop_closure;
 pub mod pose_graph;
 
@@ -13,6 +14,7 @@ use crate::localization::{
 };
 use crate::mapping::{Mapper, MapperConfig};
 use crate::scan::{pose_at, LidarScan, StampedPose};
+pub use latency::{estimate_scan_latency, ScanLatency, ScanLatencyConfig, ScanLatencyError};
 use loop_closure::{close_loops, LoopClosureConfig};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;

@@ -2,7 +2,8 @@
 //! benchmark's relations metric.
 
 use super::slam::{
-    grid_around, initial_pose, load_log, load_slam_config, replay, write_poses, TruthTiming,
+    grid_around, initial_pose, load_log, load_slam_config, replay, write_poses, ScanLatency,
+    TruthTiming,
 };
 use crate::files::read_text;
 use anyhow::{bail, Context, Result};
@@ -26,6 +27,8 @@ pub struct RelationsArgs {
     pub particles: Option<usize>,
     /// A TOML file of SLAM parameters.
     pub slam_config: Option<PathBuf>,
+    /// The scans' latency behind the odometry.
+    pub scan_latency: ScanLatency,
     /// Where to write the poses.
     pub out_poses: Option<PathBuf>,
     /// Print JSON.
@@ -52,6 +55,7 @@ struct Report {
     relations: usize,
     unmatched: usize,
     loops_closed: usize,
+    scan_latency_s: f64,
     trans_m: MeanStd,
     rot_deg: MeanStd,
     wall_s: f64,
@@ -67,7 +71,8 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
     if relations.is_empty() {
         bail!("{}: no relations", relations_path.display());
     }
-    let log = load_log(log_path, None, TruthTiming::Stamps)?;
+    let loaded = load_log(log_path, None, TruthTiming::Stamps, args.scan_latency)?;
+    let log = &loaded.log;
     let mut config = match &args.slam_config {
         Some(path) => load_slam_config(Some(path))?,
         None => SlamConfig {
@@ -85,15 +90,16 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
         0.05,
     )?;
     let result = replay(
-        &log,
+        log,
         SlamMode::Full,
         config,
         map,
-        Start::At(initial_pose(&log)?),
+        Start::At(initial_pose(log)?),
     );
     if let Some(path) = &args.out_poses {
         write_poses(path, &result.replay.estimates)?;
     }
+    let wall_s = result.wall_s + loaded.latency_wall_s;
     let error = relations_error(&result.replay.estimates, &relations).with_context(|| {
         format!(
             "no relation of {} matches a scan of {}",
@@ -105,11 +111,12 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
         relations: error.used,
         unmatched: error.unmatched,
         loops_closed: result.replay.closures,
+        scan_latency_s: loaded.scan_latency_s,
         trans_m: error.translation_m.into(),
         rot_deg: error.rotation_deg.into(),
-        wall_s: result.wall_s,
+        wall_s,
         data_s: result.data_s,
-        realtime_factor: result.data_s / result.wall_s.max(1e-9),
+        realtime_factor: result.data_s / wall_s.max(1e-9),
     };
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -125,8 +132,11 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
             report.rot_deg.std
         );
         println!(
-            "wall {:.1} s for {:.1} s of data: {:.1}× real time",
-            report.wall_s, report.data_s, report.realtime_factor
+            "scans {:.0} ms behind the odometry; wall {:.1} s (the latency estimate included) for {:.1} s of data: {:.1}× real time",
+            report.scan_latency_s * 1e3,
+            report.wall_s,
+            report.data_s,
+            report.realtime_factor
         );
     }
     Ok(true)

@@ -9,7 +9,7 @@ use robot_core::grid::OccupancyGrid;
 use robot_core::localization::SensorModelKind;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
 use robot_core::scan::{pose_at, StampedPose};
-use robot_core::slam::{self, SlamConfig, SlamMode, Start};
+use robot_core::slam::{self, ScanLatencyConfig, SlamConfig, SlamMode, Start};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -39,6 +39,8 @@ pub struct SlamArgs {
     pub compare_map: Option<PathBuf>,
     /// How the truth's stamps are taken.
     pub truth_timing: TruthTiming,
+    /// The scans' latency behind the odometry.
+    pub scan_latency: ScanLatency,
     /// A TOML file of SLAM parameters.
     pub slam_config: Option<PathBuf>,
     /// Print JSON.
@@ -67,8 +69,52 @@ pub enum TruthTiming {
     Stamps,
 }
 
-/// Reads a log, naming the file in errors, with its ground truth re-timed by `timing`.
-pub fn load_log(path: &Path, truth: Option<String>, timing: TruthTiming) -> Result<RobotLog> {
+/// How long after they were measured the scans are stamped, relative to the odometry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ScanLatency {
+    /// Estimated from the log: the odometry's turns against the scans' (`auto`).
+    Auto,
+    /// Given, seconds.
+    Seconds(f64),
+}
+
+impl std::str::FromStr for ScanLatency {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        if text == "auto" {
+            return Ok(Self::Auto);
+        }
+        match text.parse::<f64>() {
+            Ok(s) if s.is_finite() && s.abs() <= MAX_SCAN_LATENCY_S => Ok(Self::Seconds(s)),
+            _ => Err(format!(
+                "expected \"auto\" or seconds within ±{MAX_SCAN_LATENCY_S}, got {text:?}"
+            )),
+        }
+    }
+}
+
+/// A given latency beyond this is taken for a mistake, seconds.
+const MAX_SCAN_LATENCY_S: f64 = 2.0;
+
+/// A log read for replay, its odometry on the scans' clock.
+pub struct LoadedLog {
+    /// The log.
+    pub log: RobotLog,
+    /// The scans' latency the odometry was delayed by, seconds.
+    pub scan_latency_s: f64,
+    /// Time spent estimating it, seconds.
+    pub latency_wall_s: f64,
+}
+
+/// Reads a log, naming the file in errors: the odometry delayed by the scans' `latency`, then
+/// the ground truth re-timed by `timing` (on the odometry's clock, which is now the scans').
+pub fn load_log(
+    path: &Path,
+    truth: Option<String>,
+    timing: TruthTiming,
+    latency: ScanLatency,
+) -> Result<LoadedLog> {
     let bytes = read_bytes(path)?;
     let channels = LcmChannels {
         truth,
@@ -76,6 +122,38 @@ pub fn load_log(path: &Path, truth: Option<String>, timing: TruthTiming) -> Resu
     };
     let mut log = read_log(&bytes, &channels)
         .with_context(|| format!("{}: cannot read log", path.display()))?;
+    let started = Instant::now();
+    let scan_latency_s = match latency {
+        ScanLatency::Seconds(s) => s,
+        ScanLatency::Auto => {
+            match slam::estimate_scan_latency(
+                &log.scans,
+                &log.odometry,
+                &ScanLatencyConfig::default(),
+            ) {
+                Ok(e) => {
+                    eprintln!(
+                        "{}: scans stamped {:.0} ms after the odometry (from {} turning scan pairs: mean turn disagreement {:.2}° there, {:.2}° at 0 ms; --scan-latency 0 keeps the clocks)",
+                        path.display(),
+                        e.latency_s * 1e3,
+                        e.pairs,
+                        e.residual_rad.to_degrees(),
+                        e.residual_at_zero_rad.to_degrees()
+                    );
+                    e.latency_s
+                }
+                Err(e) => {
+                    eprintln!(
+                        "{}: scan latency not estimated, taken as 0: {e}",
+                        path.display()
+                    );
+                    0.0
+                }
+            }
+        }
+    };
+    let latency_wall_s = started.elapsed().as_secs_f64();
+    log.delay_odometry((scan_latency_s * 1e6).round() as i64);
     if log.truth.len() > 1 && timing != TruthTiming::Stamps {
         let (how, moved_us) = match timing {
             TruthTiming::Odometry => match log.retime_truth() {
@@ -102,7 +180,11 @@ pub fn load_log(path: &Path, truth: Option<String>, timing: TruthTiming) -> Resu
     if log.odometry.is_empty() {
         bail!("{}: no odometry", path.display());
     }
-    Ok(log)
+    Ok(LoadedLog {
+        log,
+        scan_latency_s,
+        latency_wall_s,
+    })
 }
 
 /// The SLAM parameters of a TOML file (every field optional), or the defaults without one.
@@ -199,6 +281,7 @@ struct Report {
     rms_theta_rad: Option<f64>,
     max_pos_m: Option<f64>,
     map_agreement: Option<MapAgreement>,
+    scan_latency_s: f64,
     wall_s: f64,
     data_s: f64,
     realtime_factor: f64,
@@ -207,7 +290,13 @@ struct Report {
 /// Runs `botlab slam`.
 pub fn run(args: SlamArgs) -> Result<bool> {
     let truth_channel = (args.truth != "none").then(|| args.truth.clone());
-    let log = load_log(&args.log, truth_channel, args.truth_timing)?;
+    let loaded = load_log(
+        &args.log,
+        truth_channel,
+        args.truth_timing,
+        args.scan_latency,
+    )?;
+    let log = &loaded.log;
     let mut config = load_slam_config(args.slam_config.as_deref())?;
     if let Some(n) = args.particles {
         config.filter.particles = n;
@@ -238,13 +327,14 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     if args.global && !matches!(args.mode, SlamMode::LocalizationOnly | SlamMode::Full) {
         bail!("--global localizes: it needs --mode localization-only or full");
     }
-    let initial = initial_pose(&log)?;
+    let initial = initial_pose(log)?;
     let start = if args.global {
         Start::Global
     } else {
         Start::At(initial)
     };
-    let result = replay(&log, args.mode, config, map, start);
+    let result = replay(log, args.mode, config, map, start);
+    let wall_s = result.wall_s + loaded.latency_wall_s;
     let error = trajectory_error(&result.replay.estimates, &log.truth);
     // Agreement within one cell, after the best shift of up to two cells.
     let agreement = match &args.compare_map {
@@ -274,9 +364,10 @@ pub fn run(args: SlamArgs) -> Result<bool> {
         rms_theta_rad: error.map(|e| e.rms_theta_rad),
         max_pos_m: error.map(|e| e.max_pos_m),
         map_agreement: agreement,
-        wall_s: result.wall_s,
+        scan_latency_s: loaded.scan_latency_s,
+        wall_s,
         data_s: result.data_s,
-        realtime_factor: result.data_s / result.wall_s.max(1e-9),
+        realtime_factor: result.data_s / wall_s.max(1e-9),
     };
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -314,8 +405,11 @@ fn print_table(r: &Report, error: Option<&TrajectoryError>) {
         );
     }
     println!(
-        "wall {:.2} s for {:.1} s of data: {:.1}× real time",
-        r.wall_s, r.data_s, r.realtime_factor
+        "scans {:.0} ms behind the odometry; wall {:.2} s (the latency estimate included) for {:.1} s of data: {:.1}× real time",
+        r.scan_latency_s * 1e3,
+        r.wall_s,
+        r.data_s,
+        r.realtime_factor
     );
 }
 
@@ -328,6 +422,16 @@ pub fn write_map(path: &Path, map: &OccupancyGrid) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn scan_latency_is_auto_or_bounded_seconds() {
+        assert_eq!("auto".parse(), Ok(ScanLatency::Auto));
+        assert_eq!("0.135".parse(), Ok(ScanLatency::Seconds(0.135)));
+        assert_eq!("-0.05".parse(), Ok(ScanLatency::Seconds(-0.05)));
+        for bad in ["", "fast", "NaN", "inf", "2.5", "-3"] {
+            assert!(bad.parse::<ScanLatency>().is_err(), "{bad:?}");
+        }
+    }
 
     #[test]
     fn a_slam_config_file_sets_its_fields_and_bad_ones_are_refused_by_name() {
