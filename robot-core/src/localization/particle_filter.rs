@@ -326,6 +326,17 @@ impl ParticleFilter {
         self.particles = resampled;
     }
 
+    /// The weighted RMS distance of the particles from their weighted mean position, metres:
+    /// small once the cloud has settled on one pose.
+    pub fn spread_m(&self) -> f64 {
+        let mean = self.mean_pose().position();
+        self.particles
+            .iter()
+            .map(|p| p.log_weight.exp() * p.pose.position().distance_to(mean).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
     /// The weighted mean pose, with the circular mean of the headings.
     pub fn mean_pose(&self) -> Pose2 {
         let (mut x, mut y, mut s, mut c) = (0.0, 0.0, 0.0, 0.0);
@@ -363,6 +374,20 @@ mod tests {
 
     fn synthetic_scan(grid: &OccupancyGrid, pose: Pose2, beams: usize) -> LidarScan {
         crate::test_support::synthetic_scan(grid, pose, beams, 0)
+    }
+
+    #[test]
+    fn the_spread_is_centimetres_around_a_pose_and_metres_over_a_room() {
+        let mut pf = ParticleFilter::new(ParticleFilterConfig::default());
+        pf.initialize_at(Pose2::new(1.0, 1.0, 0.0));
+        // Two axes of σ = 2 cm.
+        assert!(
+            (pf.spread_m() - 0.02 * 2f64.sqrt()).abs() < 0.005,
+            "{}",
+            pf.spread_m()
+        );
+        pf.initialize_global(&asymmetric_room());
+        assert!(pf.spread_m() > 1.0, "{}", pf.spread_m());
     }
 
     #[test]

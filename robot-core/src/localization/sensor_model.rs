@@ -128,6 +128,8 @@ pub struct LikelihoodField {
     floor: f32,
     /// Cell offsets within 4σ and their log-likelihoods, nearest first.
     kernel: Vec<(i64, i64, f32)>,
+    /// The weight every beam's log-likelihood carries.
+    beam_weight: f64,
 }
 
 impl LikelihoodField {
@@ -158,6 +160,7 @@ impl LikelihoodField {
             log_p: vec![floor; grid.cells().len()],
             floor,
             kernel,
+            beam_weight: c.beam_weight,
         };
         field.stamp(grid, 0, 0, grid.width(), grid.height());
         field
@@ -257,6 +260,16 @@ impl LikelihoodField {
             total += lookup(self, end);
         }
         f64::from(total)
+    }
+
+    /// The mean log-likelihood of one beam of `scan` from `pose`, without the beam weight:
+    /// 0 when every end point lies on an obstacle, ln z_rand (about −2.3) when none is near
+    /// one. How well the map explains a scan, comparable across scans.
+    pub fn mean_beam_log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64 {
+        if scan.rays.is_empty() {
+            return 0.0;
+        }
+        self.log_likelihood(pose, scan) / (scan.rays.len() as f64 * self.beam_weight)
     }
 
     /// The smooth log-likelihood of `scan` from `pose`.

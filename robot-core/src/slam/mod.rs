@@ -74,6 +74,12 @@ pub struct SlamConfig {
     /// seeds where the plain mean gives 0.08–2.1 m); on the MBot's Sweep logs and in the
     /// simulator the plain mean is a little better (drive-square 0.049 against 0.054 m).
     pub refine_window_m: Option<f64>,
+    /// When the map explains a scan this badly at the filter's estimate (mean log-likelihood
+    /// per beam, 0 best, about −2.3 worst), the map there disagrees with what the robot sees
+    /// (it came back to a place mapped before with drift): the estimate then follows the
+    /// odometry instead of being held in place by the wrong map, and the scans it adds heal
+    /// the map. `None` always trusts the map.
+    pub map_conflict_below: Option<f64>,
 }
 
 impl Default for SlamConfig {
@@ -86,6 +92,7 @@ impl Default for SlamConfig {
             loop_closure: LoopClosureConfig::default(),
             close_loops: true,
             refine_window_m: None,
+            map_conflict_below: Some(-1.5),
         }
     }
 }
@@ -101,7 +108,7 @@ impl SlamConfig {
     pub fn validate(&self) -> Result<(), SlamConfigError> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
         let non_negative = |v: f64| v.is_finite() && v >= 0.0;
-        let checks: [(bool, &'static str); 21] = [
+        let checks: [(bool, &'static str); 22] = [
             (
                 self.mapper.k_hit >= 0 && self.mapper.k_miss >= 0,
                 "mapper.k_hit and k_miss must be ≥ 0",
@@ -192,6 +199,11 @@ impl SlamConfig {
                 self.refine_window_m.is_none_or(|w| positive(w) && w <= 1.0),
                 "refine_window_m must be in (0, 1] m",
             ),
+            (
+                self.map_conflict_below
+                    .is_none_or(|v| v.is_finite() && v < 0.0),
+                "map_conflict_below must be < 0",
+            ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some(&(_, message)) => Err(SlamConfigError(message)),
@@ -214,6 +226,10 @@ pub enum SlamError {
     NoTruth(i64),
 }
 
+/// A cloud of particles within this RMS distance of their mean has settled on one pose,
+/// metres (a tracking cloud spreads a few centimetres, a global one metres).
+const SETTLED_SPREAD_M: f64 = 0.5;
+
 /// The SLAM state: map, particles, and the last estimate.
 #[derive(Debug, Clone)]
 pub struct Slam {
@@ -229,6 +245,8 @@ pub struct Slam {
     global: bool,
     /// The last estimate and the odometry pose at its time.
     last: Option<(StampedPose, Pose2)>,
+    /// Scans the map disagreed with (see `SlamConfig::map_conflict_below`).
+    conflicts: usize,
 }
 
 impl Slam {
@@ -256,6 +274,7 @@ impl Slam {
             initial_pose,
             global: false,
             last: None,
+            conflicts: 0,
         }
     }
 
@@ -272,6 +291,11 @@ impl Slam {
     /// The particles.
     pub fn particles(&self) -> &[Particle] {
         self.filter.particles()
+    }
+
+    /// Scans so far whose estimate followed the odometry because the map disagreed with them.
+    pub fn map_conflicts(&self) -> usize {
+        self.conflicts
     }
 
     /// The effective sample size of the particles.
@@ -326,14 +350,24 @@ impl Slam {
                         let mean =
                             self.filter
                                 .update(last_odom, odom, &prepared, &self.motion, field);
-                        match self.config.refine_window_m {
-                            Some(w) => {
-                                let refined = field.refine(mean, &prepared, w, w / 10.0);
-                                self.filter.shift(mean, refined);
-                                refined
+                        // Only a settled cloud has an estimate the map can disagree with.
+                        let conflict = last.zip(self.config.map_conflict_below).and_then(
+                            |((previous, _), below)| {
+                                (field.mean_beam_log_likelihood(mean, &prepared) < below
+                                    && self.filter.spread_m() < SETTLED_SPREAD_M)
+                                    .then(|| previous.pose.compose(last_odom.between(odom)))
+                            },
+                        );
+                        let better = match (conflict, self.config.refine_window_m) {
+                            (Some(predicted), _) => {
+                                self.conflicts += 1;
+                                predicted
                             }
-                            None => mean,
-                        }
+                            (None, Some(w)) => field.refine(mean, &prepared, w, w / 10.0),
+                            (None, None) => mean,
+                        };
+                        self.filter.shift(mean, better);
+                        better
                     }
                     None => {
                         let endpoint = EndpointModel::new(&self.map, c);
@@ -382,6 +416,8 @@ pub struct Replay {
     pub map: OccupancyGrid,
     /// Loops closed (0 without loop closure).
     pub closures: usize,
+    /// Scans whose estimate followed the odometry because the map disagreed with them.
+    pub map_conflicts: usize,
 }
 
 /// Replays a whole log through SLAM; in full mode then closes loops over the trajectory (when
@@ -416,8 +452,9 @@ pub fn replay(
         return Replay {
             estimates: processed.iter().map(|p| p.1).collect(),
             skipped,
-            map: slam.map,
             closures: 0,
+            map_conflicts: slam.conflicts,
+            map: slam.map,
         };
     };
     let closed = close_loops(&processed, odometry, &config.loop_closure);
@@ -432,6 +469,7 @@ pub fn replay(
         skipped,
         map,
         closures: closed.closures,
+        map_conflicts: slam.conflicts,
     }
 }
 
@@ -528,6 +566,48 @@ mod tests {
     }
 
     #[test]
+    fn on_a_map_that_explains_no_beam_the_estimate_follows_the_odometry() {
+        // A stale map: the room 1 m off, so no beam ends within 4σ of one of its walls near
+        // the robot; the odometry is exact.
+        let world = world();
+        let stale = walled_room(120, 80, Point2::new(-2.0, -1.0));
+        let track: Vec<StampedPose> = (0..20)
+            .map(|k| StampedPose {
+                time_us: k * 100_000,
+                pose: Pose2::new(-2.0 + 0.03 * k as f64, -1.5, 0.02 * k as f64),
+            })
+            .collect();
+        let run = |map_conflict_below| {
+            let config = SlamConfig {
+                map_conflict_below,
+                ..SlamConfig::default()
+            };
+            let mut slam = Slam::new(
+                SlamMode::LocalizationOnly,
+                config,
+                stale.clone(),
+                track[0].pose,
+            );
+            let worst = track
+                .iter()
+                .map(|t| {
+                    let estimate = slam
+                        .process(&scan(&world, t.pose, t.time_us), &track, None)
+                        .expect("covered");
+                    estimate.pose.position().distance_to(t.pose.position())
+                })
+                .fold(0.0, f64::max);
+            (worst, slam.map_conflicts())
+        };
+        let (followed, conflicts) = run(Some(-1.5));
+        assert_eq!(conflicts, track.len() - 1);
+        assert!(followed < 1e-9, "worst error {followed} m");
+        let (wandered, none) = run(None);
+        assert_eq!(none, 0);
+        assert!(wandered > 1e-4, "{wandered}");
+    }
+
+    #[test]
     fn default_config_validates_and_broken_ones_do_not() {
         assert_eq!(SlamConfig::default().validate(), Ok(()));
         let mut c = SlamConfig::default();
@@ -542,6 +622,13 @@ mod tests {
         let mut c = SlamConfig::default();
         c.loop_closure.closure_robust_scale = Some(0.0);
         assert!(c.validate().is_err());
+        for below in [0.0, f64::NAN, 1.0] {
+            let c = SlamConfig {
+                map_conflict_below: Some(below),
+                ..SlamConfig::default()
+            };
+            assert!(c.validate().is_err(), "{below}");
+        }
         for window in [0.0, f64::NAN, 2.0] {
             let c = SlamConfig {
                 refine_window_m: Some(window),

@@ -55,6 +55,7 @@ struct Report {
     relations: usize,
     unmatched: usize,
     loops_closed: usize,
+    map_conflicts: usize,
     scan_latency_s: f64,
     trans_m: MeanStd,
     rot_deg: MeanStd,
@@ -111,6 +112,7 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
         relations: error.used,
         unmatched: error.unmatched,
         loops_closed: result.replay.closures,
+        map_conflicts: result.replay.map_conflicts,
         scan_latency_s: loaded.scan_latency_s,
         trans_m: error.translation_m.into(),
         rot_deg: error.rotation_deg.into(),
@@ -122,8 +124,9 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
-            "{} loops closed; {} relations ({} unmatched): translation {:.4} ± {:.4} m, rotation {:.3} ± {:.3}°",
+            "{} loops closed, {} scans against a disagreeing map; {} relations ({} unmatched): translation {:.4} ± {:.4} m, rotation {:.3} ± {:.3}°",
             report.loops_closed,
+            report.map_conflicts,
             report.relations,
             report.unmatched,
             report.trans_m.mean,

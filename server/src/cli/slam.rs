@@ -276,6 +276,7 @@ struct Report {
     scans: usize,
     skipped: usize,
     loops_closed: usize,
+    map_conflicts: usize,
     rms_m: Option<Rms>,
     std_m: Option<Xy>,
     rms_theta_rad: Option<f64>,
@@ -352,6 +353,7 @@ pub fn run(args: SlamArgs) -> Result<bool> {
         scans: result.replay.estimates.len(),
         skipped: result.replay.skipped,
         loops_closed: result.replay.closures,
+        map_conflicts: result.replay.map_conflicts,
         rms_m: error.map(|e| Rms {
             x: e.rms_x_m,
             y: e.rms_y_m,
@@ -379,8 +381,8 @@ pub fn run(args: SlamArgs) -> Result<bool> {
 
 fn print_table(r: &Report, error: Option<&TrajectoryError>) {
     println!(
-        "mode {}: {} scans ({} skipped), {} loops closed",
-        r.mode, r.scans, r.skipped, r.loops_closed
+        "mode {}: {} scans ({} skipped, {} against a disagreeing map), {} loops closed",
+        r.mode, r.scans, r.skipped, r.map_conflicts, r.loops_closed
     );
     match error {
         Some(e) => {
