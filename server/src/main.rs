@@ -84,7 +84,7 @@ enum Command {
         /// How long after they were measured the scans are stamped, relative to the odometry:
         /// "auto" estimates it from the log's turns, or give seconds (0 keeps the clocks).
         #[arg(long, default_value = "auto")]
-        scan_latency: cli::slam::ScanLatency,
+        scan_latency: cli::slam::ScanLatencyArg,
         /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).
         #[arg(long)]
         slam_config: Option<PathBuf>,
@@ -108,7 +108,7 @@ enum Command {
         /// How long after they were measured the scans are stamped, relative to the odometry:
         /// "auto" estimates it from the log's turns, or give seconds (0 keeps the clocks).
         #[arg(long, default_value = "auto")]
-        scan_latency: cli::slam::ScanLatency,
+        scan_latency: cli::slam::ScanLatencyArg,
         /// Write the poses here (`time_us x y theta` lines).
         #[arg(long)]
         out_poses: Option<PathBuf>,

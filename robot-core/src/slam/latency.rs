@@ -70,6 +70,10 @@ pub struct ScanLatency {
 /// Why no latency could be estimated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
 pub enum ScanLatencyError {
+    /// The search range or step is not a positive, finite number of seconds (or has more than
+    /// 10,000 steps).
+    #[error("scan latency search: max_latency_s must be ≥ 0 and step_s > 0, at most 10,000 steps")]
+    BadSearch,
     /// Too few scan pairs turn and match.
     #[error("only {0} turning scan pairs matched (at least {MIN_PAIRS} are needed)")]
     TooFewPairs(usize),
@@ -85,11 +89,15 @@ pub fn estimate_scan_latency(
     odometry: &[StampedPose],
     config: &ScanLatencyConfig,
 ) -> Result<ScanLatency, ScanLatencyError> {
-    let max_us = (config.max_latency_s * 1e6).round() as i64;
-    let steps = (config.max_latency_s / config.step_s).round().max(0.0) as i64;
+    let steps = config.max_latency_s / config.step_s;
+    if !(config.max_latency_s >= 0.0 && config.step_s > 0.0 && steps <= 10_000.0) {
+        return Err(ScanLatencyError::BadSearch);
+    }
+    let steps = steps.floor() as i64;
     let latencies_us: Vec<i64> = (-steps..=steps)
         .map(|k| (k as f64 * config.step_s * 1e6).round() as i64)
         .collect();
+    let max_us = latencies_us.last().copied().unwrap_or(0);
     // The odometry's turn between two stamps when its clock runs `latency_us` behind.
     let turn = |a: i64, b: i64, latency_us: i64| {
         let from = pose_at(odometry, a - latency_us)?;
@@ -210,8 +218,7 @@ fn match_turn(
         }
     }
     let pose = sharp.refine(best.1, &scan, 0.03, 0.01);
-    let score = sharp.log_likelihood(pose, &scan) / scan.rays.len() as f64;
-    (score >= config.min_score).then_some(pose.theta)
+    (sharp.mean_beam_log_likelihood(pose, &scan) >= config.min_score).then_some(pose.theta)
 }
 
 #[cfg(test)]
@@ -221,7 +228,7 @@ mod tests {
     use crate::test_support::{fill_block, synthetic_scan, walled_room};
 
     /// A drive through a room with a pillar that turns left and right, scanned every 0.1 s;
-    /// the odometry is exact but its clock runs `lag_us` ahead of the scans' stamps.
+    /// the odometry is exact, and each scan is stamped `lag_us` after it was measured.
     fn turning_log(lag_us: i64) -> (Vec<LidarScan>, Vec<StampedPose>) {
         let mut world = walled_room(120, 80, Point2::new(-3.0, -2.0));
         fill_block(&mut world, 70, 76, 50, 60);
@@ -257,7 +264,28 @@ mod tests {
                 (estimate.latency_s - lag_us as f64 * 1e-6).abs() <= 0.011,
                 "lag {lag_us} µs: {estimate:?}"
             );
-            assert!(estimate.residual_rad <= estimate.residual_at_zero_rad);
+            if lag_us != 0 {
+                assert!(
+                    estimate.residual_rad < estimate.residual_at_zero_rad - 0.001,
+                    "{estimate:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_search_without_steps_is_refused() {
+        let (scans, odometry) = turning_log(0);
+        for (max_latency_s, step_s) in [(0.3, 0.0), (0.3, f64::NAN), (-0.1, 0.01), (1e9, 1e-9)] {
+            let config = ScanLatencyConfig {
+                max_latency_s,
+                step_s,
+                ..ScanLatencyConfig::default()
+            };
+            assert_eq!(
+                estimate_scan_latency(&scans, &odometry, &config),
+                Err(ScanLatencyError::BadSearch)
+            );
         }
     }
 

@@ -75,11 +75,13 @@ pub struct SlamConfig {
     /// simulator the plain mean is a little better (drive-square 0.049 against 0.054 m).
     pub refine_window_m: Option<f64>,
     /// When the map explains a scan this badly at the filter's estimate (mean log-likelihood
-    /// per beam, 0 best, about −2.3 worst), the map there disagrees with what the robot sees
-    /// (it came back to a place mapped before with drift): the estimate then follows the
-    /// odometry instead of being held in place by the wrong map, and the scans it adds heal
-    /// the map. `None` always trusts the map.
-    pub map_conflict_below: Option<f64>,
+    /// per beam in nats: 0 when every end point lies on an obstacle, ln z_rand ≈ −2.3 when
+    /// none is near one), the map there disagrees with what the robot sees: it came back to a
+    /// place mapped with drift, or the place changed. The estimate then follows the odometry
+    /// instead of being held back by the wrong map (in full mode the scans it adds then make
+    /// the map agree again). Not after a global start, whose cloud must be free to move to
+    /// where the map fits. `None` always trusts the map.
+    pub map_conflict_below_nats: Option<f64>,
 }
 
 impl Default for SlamConfig {
@@ -92,7 +94,7 @@ impl Default for SlamConfig {
             loop_closure: LoopClosureConfig::default(),
             close_loops: true,
             refine_window_m: None,
-            map_conflict_below: Some(-1.5),
+            map_conflict_below_nats: Some(-1.5),
         }
     }
 }
@@ -200,9 +202,9 @@ impl SlamConfig {
                 "refine_window_m must be in (0, 1] m",
             ),
             (
-                self.map_conflict_below
-                    .is_none_or(|v| v.is_finite() && v < 0.0),
-                "map_conflict_below must be < 0",
+                self.map_conflict_below_nats
+                    .is_none_or(|v| v < 0.0 && v > self.sensor.z_rand.ln()),
+                "map_conflict_below_nats must be in (ln sensor.z_rand, 0)",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
@@ -245,7 +247,7 @@ pub struct Slam {
     global: bool,
     /// The last estimate and the odometry pose at its time.
     last: Option<(StampedPose, Pose2)>,
-    /// Scans the map disagreed with (see `SlamConfig::map_conflict_below`).
+    /// Scans the map disagreed with (see `SlamConfig::map_conflict_below_nats`).
     conflicts: usize,
 }
 
@@ -350,14 +352,16 @@ impl Slam {
                         let mean =
                             self.filter
                                 .update(last_odom, odom, &prepared, &self.motion, field);
-                        // Only a settled cloud has an estimate the map can disagree with.
-                        let conflict = last.zip(self.config.map_conflict_below).and_then(
-                            |((previous, _), below)| {
+                        // Only a cloud settled around a known start has an estimate the map
+                        // can disagree with.
+                        let conflict = last
+                            .zip(self.config.map_conflict_below_nats)
+                            .filter(|_| !self.global)
+                            .and_then(|((previous, _), below)| {
                                 (field.mean_beam_log_likelihood(mean, &prepared) < below
                                     && self.filter.spread_m() < SETTLED_SPREAD_M)
                                     .then(|| previous.pose.compose(last_odom.between(odom)))
-                            },
-                        );
+                            });
                         let better = match (conflict, self.config.refine_window_m) {
                             (Some(predicted), _) => {
                                 self.conflicts += 1;
@@ -577,9 +581,9 @@ mod tests {
                 pose: Pose2::new(-2.0 + 0.03 * k as f64, -1.5, 0.02 * k as f64),
             })
             .collect();
-        let run = |map_conflict_below| {
+        let run = |map_conflict_below_nats| {
             let config = SlamConfig {
-                map_conflict_below,
+                map_conflict_below_nats,
                 ..SlamConfig::default()
             };
             let mut slam = Slam::new(
@@ -605,6 +609,18 @@ mod tests {
         let (wandered, none) = run(None);
         assert_eq!(none, 0);
         assert!(wandered > 1e-4, "{wandered}");
+        // A global start must be free to move to where the map fits.
+        let mut global = Slam::new(
+            SlamMode::LocalizationOnly,
+            SlamConfig::default(),
+            stale.clone(),
+            track[0].pose,
+        );
+        global.localize_globally();
+        for t in &track {
+            let _ = global.process(&scan(&world, t.pose, t.time_us), &track, None);
+        }
+        assert_eq!(global.map_conflicts(), 0);
     }
 
     #[test]
@@ -622,9 +638,9 @@ mod tests {
         let mut c = SlamConfig::default();
         c.loop_closure.closure_robust_scale = Some(0.0);
         assert!(c.validate().is_err());
-        for below in [0.0, f64::NAN, 1.0] {
+        for below in [0.0, f64::NAN, 1.0, -2.4] {
             let c = SlamConfig {
-                map_conflict_below: Some(below),
+                map_conflict_below_nats: Some(below),
                 ..SlamConfig::default()
             };
             assert!(c.validate().is_err(), "{below}");

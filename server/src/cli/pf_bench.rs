@@ -1,7 +1,7 @@
 //! `botlab pf-bench`: the time of one full particle filter update (action model, sensor model,
 //! resampling) on a real scan and map, per particle count (the BotLab report's Table VII).
 
-use super::slam::{load_log, ScanLatency, TruthTiming};
+use super::slam::{load_log, ScanLatencyArg, TruthTiming};
 use crate::files::read_map;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::Summary;
@@ -41,7 +41,7 @@ pub fn run(
         log_path,
         Some("TRUE_POSE".into()),
         TruthTiming::Odometry,
-        ScanLatency::Seconds(0.0),
+        ScanLatencyArg::Seconds(0.0),
     )?
     .log;
     let map = read_map(map_path)?;

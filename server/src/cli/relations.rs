@@ -2,7 +2,7 @@
 //! benchmark's relations metric.
 
 use super::slam::{
-    grid_around, initial_pose, load_log, load_slam_config, replay, write_poses, ScanLatency,
+    grid_around, initial_pose, load_log, load_slam_config, replay, write_poses, ScanLatencyArg,
     TruthTiming,
 };
 use crate::files::read_text;
@@ -28,7 +28,7 @@ pub struct RelationsArgs {
     /// A TOML file of SLAM parameters.
     pub slam_config: Option<PathBuf>,
     /// The scans' latency behind the odometry.
-    pub scan_latency: ScanLatency,
+    pub scan_latency: ScanLatencyArg,
     /// Where to write the poses.
     pub out_poses: Option<PathBuf>,
     /// Print JSON.

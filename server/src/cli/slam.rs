@@ -40,7 +40,7 @@ pub struct SlamArgs {
     /// How the truth's stamps are taken.
     pub truth_timing: TruthTiming,
     /// The scans' latency behind the odometry.
-    pub scan_latency: ScanLatency,
+    pub scan_latency: ScanLatencyArg,
     /// A TOML file of SLAM parameters.
     pub slam_config: Option<PathBuf>,
     /// Print JSON.
@@ -71,14 +71,14 @@ pub enum TruthTiming {
 
 /// How long after they were measured the scans are stamped, relative to the odometry.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ScanLatency {
+pub enum ScanLatencyArg {
     /// Estimated from the log: the odometry's turns against the scans' (`auto`).
     Auto,
     /// Given, seconds.
     Seconds(f64),
 }
 
-impl std::str::FromStr for ScanLatency {
+impl std::str::FromStr for ScanLatencyArg {
     type Err = String;
 
     fn from_str(text: &str) -> Result<Self, String> {
@@ -108,12 +108,13 @@ pub struct LoadedLog {
 }
 
 /// Reads a log, naming the file in errors: the odometry delayed by the scans' `latency`, then
-/// the ground truth re-timed by `timing` (on the odometry's clock, which is now the scans').
+/// the ground truth re-timed by `timing` (`Odometry` puts it on the odometry's clock, which is
+/// now the scans'; the others keep it on its own).
 pub fn load_log(
     path: &Path,
     truth: Option<String>,
     timing: TruthTiming,
-    latency: ScanLatency,
+    latency: ScanLatencyArg,
 ) -> Result<LoadedLog> {
     let bytes = read_bytes(path)?;
     let channels = LcmChannels {
@@ -124,8 +125,8 @@ pub fn load_log(
         .with_context(|| format!("{}: cannot read log", path.display()))?;
     let started = Instant::now();
     let scan_latency_s = match latency {
-        ScanLatency::Seconds(s) => s,
-        ScanLatency::Auto => {
+        ScanLatencyArg::Seconds(s) => s,
+        ScanLatencyArg::Auto => {
             match slam::estimate_scan_latency(
                 &log.scans,
                 &log.odometry,
@@ -247,13 +248,18 @@ pub fn replay(
     }
 }
 
-/// Where the robot starts: the ground truth at the first scan if there is one (so errors are
-/// measured in the truth's frame), else the odometry.
+/// Where the robot starts: the ground truth at the first scan the odometry covers (the first
+/// SLAM processes) if there is truth (so errors are measured in the truth's frame), else the
+/// odometry.
 pub fn initial_pose(log: &RobotLog) -> Result<Pose2> {
-    let t = log.scans[0].time_span_us().1;
+    let t = log
+        .scans
+        .iter()
+        .map(|s| s.time_span_us().1)
+        .find(|&t| pose_at(&log.odometry, t).is_some())
+        .context("no scan lies within the odometry's time span")?;
     pose_at(&log.truth, t)
         .or_else(|| pose_at(&log.odometry, t))
-        .or_else(|| log.odometry.first().map(|p| p.pose))
         .context("no pose at the first scan")
 }
 
@@ -427,11 +433,11 @@ mod tests {
 
     #[test]
     fn scan_latency_is_auto_or_bounded_seconds() {
-        assert_eq!("auto".parse(), Ok(ScanLatency::Auto));
-        assert_eq!("0.135".parse(), Ok(ScanLatency::Seconds(0.135)));
-        assert_eq!("-0.05".parse(), Ok(ScanLatency::Seconds(-0.05)));
+        assert_eq!("auto".parse(), Ok(ScanLatencyArg::Auto));
+        assert_eq!("0.135".parse(), Ok(ScanLatencyArg::Seconds(0.135)));
+        assert_eq!("-0.05".parse(), Ok(ScanLatencyArg::Seconds(-0.05)));
         for bad in ["", "fast", "NaN", "inf", "2.5", "-3"] {
-            assert!(bad.parse::<ScanLatency>().is_err(), "{bad:?}");
+            assert!(bad.parse::<ScanLatencyArg>().is_err(), "{bad:?}");
         }
     }
 
