@@ -6,9 +6,9 @@
 //! turned between them; the latency is the shift of the odometry's clock that makes the
 //! odometry agree with those turns.
 
-use super::loop_closure::points_grid;
+use super::loop_closure::{points_field, points_grid};
 use crate::geometry::{wrap_angle, Point2, Pose2};
-use crate::localization::{LikelihoodField, PreparedScan, SensorModel, SensorModelConfig};
+use crate::localization::{PreparedScan, SensorModel};
 use crate::scan::{pose_at, LidarScan, StampedPose};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -190,17 +190,7 @@ fn match_turn(
         return None;
     }
     let grid = points_grid(&reference)?;
-    let field = |sigma_hit_m| {
-        LikelihoodField::new(
-            &grid,
-            SensorModelConfig {
-                sigma_hit_m,
-                beam_weight: 1.0,
-                ..SensorModelConfig::default()
-            },
-        )
-    };
-    let (wide, sharp) = (field(0.1), field(0.05));
+    let (wide, sharp) = (points_field(&grid, 0.1), points_field(&grid, 0.05));
     let mut best = (f64::NEG_INFINITY, guess);
     for t in -15..=15 {
         for dy in -4..=4 {

@@ -230,6 +230,19 @@ pub(crate) fn points_grid(points: &[Point2]) -> Option<OccupancyGrid> {
     Some(grid)
 }
 
+/// The likelihood field of a [`points_grid`] with Gaussians of `sigma_hit_m`, every beam at full
+/// weight (a match score, not a filter weight).
+pub(crate) fn points_field(grid: &OccupancyGrid, sigma_hit_m: f64) -> LikelihoodField {
+    LikelihoodField::new(
+        grid,
+        SensorModelConfig {
+            sigma_hit_m,
+            beam_weight: 1.0,
+            ..SensorModelConfig::default()
+        },
+    )
+}
+
 /// Matches robot-frame `points` against world-frame `submap` near `guess`: an exhaustive
 /// coarse search on a wide likelihood field, then a fine one around the best. `None` when the
 /// best match is weak or not unique.
@@ -243,16 +256,7 @@ fn match_scan(
         return None;
     }
     let grid = points_grid(submap)?;
-    let field = |sigma_hit_m: f64| {
-        LikelihoodField::new(
-            &grid,
-            SensorModelConfig {
-                sigma_hit_m,
-                beam_weight: 1.0,
-                ..SensorModelConfig::default()
-            },
-        )
-    };
+    let field = |sigma_hit_m| points_field(&grid, sigma_hit_m);
     let (coarsest, coarse, fine) = (field(0.3), field(0.1), field(0.05));
     let scan = PreparedScan {
         time_us: 0,
