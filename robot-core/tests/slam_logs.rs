@@ -1,7 +1,9 @@
 //! SLAM on the course's real logs, measured against their ground truth and staff maps, and on
 //! the starts of the MIT CSAIL and Intel benchmark logs against their relations.
 
-use robot_core::eval::{map_agreement, parse_relations, relations_error, trajectory_error};
+use robot_core::eval::{
+    fit_truth_offset, map_agreement, parse_relations, relations_error, trajectory_error,
+};
 use robot_core::grid::OccupancyGrid;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
 use robot_core::scan::pose_at;
@@ -107,6 +109,24 @@ fn drive_square_log_tracks_the_truth_and_maps_like_the_staff() {
     assert!(agreement.f1 >= 0.85, "mapping-only F1 {agreement:?}");
     let full_agreement = map_agreement(&full.map, &map, 0.05, 2).expect("occupied cells");
     assert!(full_agreement.f1 >= 0.9, "full SLAM F1 {full_agreement:?}");
+}
+
+/// The truth tracks a point about 2 cm from the robot's centre of rotation (fitted from the
+/// truth and the odometry alone); measured there, full SLAM's error drops by a third.
+#[test]
+fn drive_square_truth_moved_to_the_centre_of_rotation_agrees_better() {
+    let mut log = sweep_log("sweep_drive_square_10mx10m_5cm");
+    let map = empty_like(&staff_map("sweep_drive_square_10mx10m_5cm"));
+    let as_logged = rms(&log, &run(&log, SlamMode::Full, map.clone()));
+    let fit = fit_truth_offset(&log.truth, &log.odometry, 400_000).expect("the robot turns");
+    assert!(
+        (0.01..=0.025).contains(&fit.offset_m.x) && fit.offset_m.y.abs() <= 0.015,
+        "{fit:?}"
+    );
+    log.move_truth(fit.offset_m);
+    let moved = rms(&log, &run(&log, SlamMode::Full, map));
+    assert!(moved <= 0.036, "{moved} m");
+    assert!(moved < 0.8 * as_logged, "{moved} vs {as_logged} m");
 }
 
 #[test]

@@ -85,6 +85,11 @@ enum Command {
         /// "auto" estimates it from the log's turns, or give seconds (0 keeps the clocks).
         #[arg(long, default_value = "auto")]
         scan_latency: cli::slam::ScanLatencyArg,
+        /// Where the truth's tracked point sits on the robot: "none" takes the truth as the
+        /// robot's centre of rotation, "auto" fits the offset from the truth's and the
+        /// odometry's turns, or give X,Y (metres, the centre in the truth's frame).
+        #[arg(long, default_value = "none")]
+        truth_offset: cli::slam::TruthOffsetArg,
         /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).
         #[arg(long)]
         slam_config: Option<PathBuf>,
@@ -402,6 +407,7 @@ fn main() -> ExitCode {
             compare_map,
             truth_timing,
             scan_latency,
+            truth_offset,
             slam_config,
             json,
         } => cli::slam::run(cli::slam::SlamArgs {
@@ -417,6 +423,7 @@ fn main() -> ExitCode {
             compare_map,
             truth_timing,
             scan_latency,
+            truth_offset,
             slam_config,
             json,
         }),

@@ -7,7 +7,7 @@ mod truth_timing;
 
 pub use truth_timing::TruthTimingError;
 
-use crate::geometry::{wrap_angle, Pose2};
+use crate::geometry::{wrap_angle, Point2, Pose2};
 use crate::scan::{Beam, LidarScan, StampedPose};
 use lcm::{ChannelCount, EventReader, LcmError, LcmMessage, LidarMsg, PoseXytMsg};
 use std::borrow::Cow;
@@ -299,6 +299,15 @@ impl RobotLog {
         }
     }
 
+    /// Moves every ground-truth pose by `offset_m` in its own frame (onto the robot's centre
+    /// of rotation, see [`crate::eval::fit_truth_offset`]).
+    pub fn move_truth(&mut self, offset_m: Point2) {
+        let offset = Pose2::new(offset_m.x, offset_m.y, 0.0);
+        for p in &mut self.truth {
+            p.pose = p.pose.compose(offset);
+        }
+    }
+
     /// Drops odometry and truth poses that are not finite or lie absurdly far out (corrupt
     /// data), with a warning: one such pose would otherwise poison every estimate after it.
     pub fn drop_unusable_poses(&mut self) {
@@ -340,6 +349,21 @@ mod retiming_tests {
         assert_eq!(at(150_000), Some(1.0));
         assert_eq!(at(100_000), Some(0.5));
         assert_eq!(at(0), None);
+    }
+
+    #[test]
+    fn moved_truth_moves_in_each_pose_s_own_frame() {
+        let mut log = RobotLog::default();
+        log.truth.push(StampedPose {
+            time_us: 0,
+            pose: Pose2::new(1.0, 1.0, std::f64::consts::FRAC_PI_2),
+        });
+        log.move_truth(Point2::new(0.1, 0.0));
+        let p = log.truth[0].pose;
+        assert!(
+            (p.x - 1.0).abs() < 1e-12 && (p.y - 1.1).abs() < 1e-12,
+            "{p:?}"
+        );
     }
 
     #[test]

@@ -3,8 +3,10 @@
 
 use crate::files::{read_bytes, read_map, read_text, write_atomically};
 use anyhow::{bail, Context, Result};
-use robot_core::eval::{map_agreement, trajectory_error, MapAgreement, TrajectoryError};
-use robot_core::geometry::Pose2;
+use robot_core::eval::{
+    fit_truth_offset, map_agreement, trajectory_error, MapAgreement, TrajectoryError,
+};
+use robot_core::geometry::{Point2, Pose2};
 use robot_core::grid::OccupancyGrid;
 use robot_core::localization::SensorModelKind;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
@@ -41,6 +43,8 @@ pub struct SlamArgs {
     pub truth_timing: TruthTiming,
     /// The scans' latency behind the odometry.
     pub scan_latency: ScanLatencyArg,
+    /// Where the truth's tracked point sits on the robot.
+    pub truth_offset: TruthOffsetArg,
     /// A TOML file of SLAM parameters.
     pub slam_config: Option<PathBuf>,
     /// Print JSON.
@@ -92,6 +96,72 @@ impl std::str::FromStr for ScanLatencyArg {
             )),
         }
     }
+}
+
+/// Where the ground truth's tracked point sits on the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TruthOffsetArg {
+    /// At the centre of rotation: the truth as logged (`none`).
+    None,
+    /// Fitted from the truth's and the odometry's turns (`auto`).
+    Auto,
+    /// The centre of rotation at this point of the truth's frame (`X,Y`, metres).
+    At(Point2),
+}
+
+impl std::str::FromStr for TruthOffsetArg {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        match text {
+            "none" => return Ok(Self::None),
+            "auto" => return Ok(Self::Auto),
+            _ => {}
+        }
+        let parts: Vec<Option<f64>> = text
+            .split(',')
+            .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.abs() <= 1.0))
+            .collect();
+        match parts[..] {
+            [Some(x), Some(y)] => Ok(Self::At(Point2::new(x, y))),
+            _ => Err(format!(
+                "expected \"none\", \"auto\" or X,Y in metres within ±1, got {text:?}"
+            )),
+        }
+    }
+}
+
+/// The truth's steps the offset is fitted over, µs.
+const TRUTH_OFFSET_STEP_US: i64 = 400_000;
+
+/// Moves the truth onto the robot's centre of rotation as `offset` says; returns the offset
+/// applied (`None`: the truth as logged).
+pub fn move_truth(log: &mut RobotLog, offset: TruthOffsetArg, path: &Path) -> Option<Point2> {
+    let offset_m = match offset {
+        TruthOffsetArg::None => return None,
+        TruthOffsetArg::At(p) => p,
+        TruthOffsetArg::Auto => {
+            let Some(fit) = fit_truth_offset(&log.truth, &log.odometry, TRUTH_OFFSET_STEP_US)
+            else {
+                eprintln!(
+                    "{}: the truth's offset cannot be fitted (too few turns); the truth is used as logged",
+                    path.display()
+                );
+                return None;
+            };
+            eprintln!(
+                "{}: the robot's centre of rotation is at ({:.4}, {:.4}) m in the truth's frame (fitted over {} turns; odometry scale {:.4})",
+                path.display(),
+                fit.offset_m.x,
+                fit.offset_m.y,
+                fit.turns,
+                fit.odometry_scale
+            );
+            fit.offset_m
+        }
+    };
+    log.move_truth(offset_m);
+    Some(offset_m)
 }
 
 /// A given latency beyond this is taken for a mistake, seconds.
@@ -289,6 +359,7 @@ struct Report {
     max_pos_m: Option<f64>,
     map_agreement: Option<MapAgreement>,
     scan_latency_s: f64,
+    truth_offset_m: Option<Xy>,
     wall_s: f64,
     data_s: f64,
     realtime_factor: f64,
@@ -297,12 +368,13 @@ struct Report {
 /// Runs `botlab slam`.
 pub fn run(args: SlamArgs) -> Result<bool> {
     let truth_channel = (args.truth != "none").then(|| args.truth.clone());
-    let loaded = load_log(
+    let mut loaded = load_log(
         &args.log,
         truth_channel,
         args.truth_timing,
         args.scan_latency,
     )?;
+    let truth_offset = move_truth(&mut loaded.log, args.truth_offset, &args.log);
     let log = &loaded.log;
     let mut config = load_slam_config(args.slam_config.as_deref())?;
     if let Some(n) = args.particles {
@@ -373,6 +445,7 @@ pub fn run(args: SlamArgs) -> Result<bool> {
         max_pos_m: error.map(|e| e.max_pos_m),
         map_agreement: agreement,
         scan_latency_s: loaded.scan_latency_s,
+        truth_offset_m: truth_offset.map(|p| Xy { x: p.x, y: p.y }),
         wall_s,
         data_s: result.data_s,
         realtime_factor: result.data_s / wall_s.max(1e-9),
@@ -430,6 +503,19 @@ pub fn write_map(path: &Path, map: &OccupancyGrid) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn truth_offset_is_none_auto_or_a_point() {
+        assert_eq!("none".parse(), Ok(TruthOffsetArg::None));
+        assert_eq!("auto".parse(), Ok(TruthOffsetArg::Auto));
+        assert_eq!(
+            "0.02,-0.01".parse(),
+            Ok(TruthOffsetArg::At(Point2::new(0.02, -0.01)))
+        );
+        for bad in ["", "0.02", "1,2,3", "x,0", "5,0", "NaN,0"] {
+            assert!(bad.parse::<TruthOffsetArg>().is_err(), "{bad:?}");
+        }
+    }
 
     #[test]
     fn scan_latency_is_auto_or_bounded_seconds() {
