@@ -141,6 +141,10 @@ pub fn move_truth(log: &mut RobotLog, offset: TruthOffsetArg, path: &Path) -> Op
         TruthOffsetArg::None => return None,
         TruthOffsetArg::At(p) => p,
         TruthOffsetArg::Auto => {
+            if log.truth.is_empty() {
+                eprintln!("{}: no ground truth to fit an offset to", path.display());
+                return None;
+            }
             let Some(fit) = fit_truth_offset(&log.truth, &log.odometry, TRUTH_OFFSET_STEP_US)
             else {
                 eprintln!(
