@@ -6,6 +6,7 @@
 //! motion carried to the centre of rotation.
 
 use crate::geometry::{Point2, Pose2};
+use crate::mat3::{det, invert, mat_vec, Mat3, Vec3};
 use crate::scan::{pose_at, StampedPose};
 use serde::Serialize;
 
@@ -38,7 +39,7 @@ pub fn fit_truth_offset(
     let start = truth.first()?.time_us.max(odometry.first()?.time_us);
     let end = truth.last()?.time_us.min(odometry.last()?.time_us);
     // Normal equations of the 3 unknowns (offset x, offset y, scale).
-    let (mut ata, mut atb) = ([[0.0f64; 3]; 3], [0.0f64; 3]);
+    let (mut ata, mut atb): (Mat3, Vec3) = ([[0.0; 3]; 3], [0.0; 3]);
     let mut turns = 0;
     let mut a_us = start;
     while step_us > 0 && a_us + step_us <= end {
@@ -73,27 +74,14 @@ pub fn fit_truth_offset(
     })
 }
 
-/// `a · x = b` by Cramer's rule; `None` when `a` is (nearly) singular.
-fn solve3(a: [[f64; 3]; 3], b: [f64; 3]) -> Option<[f64; 3]> {
-    let det = |m: [[f64; 3]; 3]| {
-        m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-    };
-    let d = det(a);
+/// `a · x = b`; `None` when `a` is (nearly) singular.
+fn solve3(a: Mat3, b: Vec3) -> Option<Vec3> {
     let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+    let d = det(&a);
     if !d.is_finite() || d.abs() <= 1e-12 * scale.powi(3) {
         return None;
     }
-    let mut x = [0.0; 3];
-    for (k, xk) in x.iter_mut().enumerate() {
-        let mut m = a;
-        for (row, bi) in m.iter_mut().zip(b) {
-            row[k] = bi;
-        }
-        *xk = det(m) / d;
-    }
-    Some(x)
+    Some(mat_vec(&invert(&a), &b))
 }
 
 #[cfg(test)]

@@ -104,31 +104,28 @@ pub fn estimate_scan_latency(
         let to = pose_at(odometry, b - latency_us)?;
         Some(from.between(to))
     };
-    let candidates: Vec<(&LidarScan, &LidarScan)> = scans
+    // Pairs close in time that the odometry covers at every latency tried and that turn at
+    // one of its ends, with the odometry's turn at zero latency as the match's guess.
+    let candidates: Vec<(&LidarScan, &LidarScan, i64, i64, Pose2)> = scans
         .windows(2)
-        .map(|w| (&w[0], &w[1]))
-        .filter(|(a, b)| {
-            let (ta, tb) = (mid_time_us(a), mid_time_us(b));
-            let gap_ok = tb > ta && ((tb - ta) as f64) * 1e-6 <= config.max_gap_s;
-            let turns = [-max_us, 0, max_us]
+        .filter_map(|w| {
+            let (ta, tb) = (mid_time_us(&w[0]), mid_time_us(&w[1]));
+            if !(tb > ta && ((tb - ta) as f64) * 1e-6 <= config.max_gap_s) {
+                return None;
+            }
+            let [early, guess, late] = [-max_us, 0, max_us].map(|l| turn(ta, tb, l));
+            let (early, guess, late) = (early?, guess?, late?);
+            [early, guess, late]
                 .iter()
-                .all(|&l| turn(ta, tb, l).is_some())
-                && [-max_us, 0, max_us].iter().any(|&l| {
-                    turn(ta, tb, l).is_some_and(|m| m.theta.abs() >= config.min_turn_rad)
-                });
-            gap_ok && turns
+                .any(|m| m.theta.abs() >= config.min_turn_rad)
+                .then_some((&w[0], &w[1], ta, tb, guess))
         })
         .collect();
     let every = candidates.len().div_ceil(config.max_pairs.max(1)).max(1);
     let matched: Vec<(i64, i64, f64)> = candidates
         .par_iter()
         .step_by(every)
-        .filter_map(|(a, b)| {
-            let (ta, tb) = (mid_time_us(a), mid_time_us(b));
-            let guess = turn(ta, tb, 0)?;
-            let theta = match_turn(a, b, guess, config)?;
-            Some((ta, tb, theta))
-        })
+        .filter_map(|&(a, b, ta, tb, guess)| Some((ta, tb, match_turn(a, b, guess, config)?)))
         .collect();
     if matched.len() < MIN_PAIRS {
         return Err(ScanLatencyError::TooFewPairs(matched.len()));

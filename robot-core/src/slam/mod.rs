@@ -362,16 +362,21 @@ impl Slam {
                                     && self.filter.spread_m() < SETTLED_SPREAD_M)
                                     .then(|| previous.pose.compose(last_odom.between(odom)))
                             });
-                        let better = match (conflict, self.config.refine_window_m) {
+                        let corrected = match (conflict, self.config.refine_window_m) {
                             (Some(predicted), _) => {
                                 self.conflicts += 1;
-                                predicted
+                                Some(predicted)
                             }
-                            (None, Some(w)) => field.refine(mean, &prepared, w, w / 10.0),
-                            (None, None) => mean,
+                            (None, Some(w)) => Some(field.refine(mean, &prepared, w, w / 10.0)),
+                            (None, None) => None,
                         };
-                        self.filter.shift(mean, better);
-                        better
+                        match corrected {
+                            Some(pose) => {
+                                self.filter.shift(mean, pose);
+                                pose
+                            }
+                            None => mean,
+                        }
                     }
                     None => {
                         let endpoint = EndpointModel::new(&self.map, c);
