@@ -106,6 +106,9 @@ fn check_sweep_log(name: &str, scans: usize, odometry: usize, truth: usize) {
     assert_eq!(log.warnings, [dropped]);
     assert_eq!(log.truth.len(), truth);
     assert_eq!(count(&raw, "TRUE_POSE"), truth);
+    // The staff SLAM's poses, about one per scan.
+    assert_eq!(log.baseline.len(), count(&raw, "SLAM_POSE"));
+    assert!((scans - 10..=scans).contains(&log.baseline.len()));
     assert_plausible_scans(&log.scans, 207..=210);
     // The Sweep's logged beam times span under a millisecond: when the driver read the beams
     // out, not when they were measured. The reader spreads them over the rotation that ends at
@@ -204,6 +207,7 @@ fn maebot_convex_2015() {
         lidar: "RPLIDAR_LASER".into(),
         odometry: "SLAM_POSE".into(),
         truth: None,
+        baseline: None,
         lidar_clockwise: true,
         max_range_m: 6.0,
         // The RPLIDAR stamps its beams itself.

@@ -111,6 +111,14 @@ fn drive_square_log_tracks_the_truth_and_maps_like_the_staff() {
     assert!(full_agreement.f1 >= 0.9, "full SLAM F1 {full_agreement:?}");
 }
 
+/// The truth re-expressed in the frame of the robot's start, where SLAM then starts at the
+/// origin.
+fn reframed_at_start(log: &mut RobotLog) {
+    let t = log.scans[0].time_span_us().1;
+    let origin = pose_at(&log.truth, t).unwrap_or(log.truth[0].pose);
+    log.reframe_truth(origin);
+}
+
 /// The truth tracks a point about 2 cm from the robot's centre of rotation (fitted from the
 /// truth and the odometry alone); measured there, full SLAM's error drops by a third.
 #[test]
@@ -127,6 +135,49 @@ fn drive_square_truth_moved_to_the_centre_of_rotation_agrees_better() {
     let moved = rms(&log, &run(&log, SlamMode::Full, map));
     assert!(moved <= 0.036, "{moved} m");
     assert!(moved < 0.8 * as_logged, "{moved} vs {as_logged} m");
+}
+
+/// The staff SLAM started at the origin (its `SLAM_POSE` is zero until the robot moves), so
+/// its map is in the frame of the robot's start. The convex log's robot never moves: as
+/// logged, localization's heading error is just the truth's start heading (1.3°); in the
+/// start frame it vanishes.
+#[test]
+fn convex_staff_map_is_in_the_frame_of_the_robot_s_start() {
+    let name = "sweep_convex_10mx10m_5cm";
+    let (mut log, map) = (sweep_log(name), staff_map(name));
+    let heading = |log: &RobotLog, replay: &Replay| {
+        trajectory_error(&replay.estimates, &log.truth)
+            .expect("overlap")
+            .rms_theta_rad
+    };
+    let as_logged = heading(&log, &run(&log, SlamMode::LocalizationOnly, map.clone()));
+    assert!(as_logged > 0.015, "{as_logged} rad");
+    reframed_at_start(&mut log);
+    let localized = run(&log, SlamMode::LocalizationOnly, map);
+    assert!(
+        heading(&log, &localized) < 0.005,
+        "{} rad",
+        heading(&log, &localized)
+    );
+    assert!(rms(&log, &localized) <= 0.02, "{} m", rms(&log, &localized));
+}
+
+/// Measured at the centre of rotation in the staff map's frame, localization on the staff map
+/// is within 3.5 cm RMS of the truth, and closer than the staff SLAM's own poses measured the
+/// same way.
+#[test]
+fn drive_square_localization_beats_the_staff_slam_on_its_own_map() {
+    let name = "sweep_drive_square_10mx10m_5cm";
+    let (mut log, map) = (sweep_log(name), staff_map(name));
+    let fit = fit_truth_offset(&log.truth, &log.odometry, 400_000).expect("the robot turns");
+    log.move_truth(fit.offset_m);
+    reframed_at_start(&mut log);
+    let ours = rms(&log, &run(&log, SlamMode::LocalizationOnly, map));
+    let staff = trajectory_error(&log.baseline, &log.truth)
+        .expect("the log has SLAM_POSE")
+        .rms_pos_m;
+    assert!(ours <= 0.035, "{ours} m");
+    assert!(ours < 0.8 * staff, "{ours} vs the staff's {staff} m");
 }
 
 #[test]

@@ -58,6 +58,10 @@ enum Command {
         /// The LCM channel of ground-truth poses ("none" for none).
         #[arg(long, default_value = "TRUE_POSE")]
         truth: String,
+        /// The LCM channel of another estimator's poses, scored against the truth beside ours
+        /// (the course logs' staff SLAM; "none" for none).
+        #[arg(long, default_value = "SLAM_POSE")]
+        baseline: String,
         /// Number of particles.
         #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         particles: Option<u32>,
@@ -85,11 +89,17 @@ enum Command {
         /// "auto" estimates it from the log's turns, or give seconds (0 keeps the clocks).
         #[arg(long, default_value = "auto")]
         scan_latency: cli::slam::ScanLatencyArg,
-        /// Where the truth's tracked point sits on the robot: "none" takes the truth as the
-        /// robot's centre of rotation, "auto" fits the offset from the truth's and the
-        /// odometry's turns, or give X,Y (metres, the centre in the truth's frame).
-        #[arg(long, default_value = "none")]
+        /// Where the truth's tracked point sits on the robot: "auto" fits the robot's centre of
+        /// rotation from the truth's and the odometry's turns (the truth is used as logged when
+        /// the robot never turns), "none" takes the truth as the centre, or give X,Y (metres,
+        /// the centre in the truth's frame).
+        #[arg(long, default_value = "auto")]
         truth_offset: cli::slam::TruthOffsetArg,
+        /// The frame the poses are measured in: the truth's own (SLAM starts at the truth's
+        /// pose), or the robot's start (the truth re-expressed so that it starts at the origin,
+        /// where SLAM starts; the frame of a map the log's own SLAM built from the origin).
+        #[arg(long, value_enum, default_value_t = cli::slam::TruthFrame::Start)]
+        truth_frame: cli::slam::TruthFrame,
         /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).
         #[arg(long)]
         slam_config: Option<PathBuf>,
@@ -399,6 +409,7 @@ fn main() -> ExitCode {
             mode,
             map,
             truth,
+            baseline,
             particles,
             sensor,
             out_map,
@@ -408,6 +419,7 @@ fn main() -> ExitCode {
             truth_timing,
             scan_latency,
             truth_offset,
+            truth_frame,
             slam_config,
             json,
         } => cli::slam::run(cli::slam::SlamArgs {
@@ -415,6 +427,7 @@ fn main() -> ExitCode {
             mode: mode.into(),
             map,
             truth,
+            baseline,
             particles: particles.map(|n| n as usize),
             sensor: sensor.into(),
             out_map,
@@ -424,6 +437,7 @@ fn main() -> ExitCode {
             truth_timing,
             scan_latency,
             truth_offset,
+            truth_frame,
             slam_config,
             json,
         }),

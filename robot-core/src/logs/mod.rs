@@ -23,6 +23,9 @@ pub struct RobotLog {
     pub odometry: Vec<StampedPose>,
     /// Ground-truth poses (simulator logs), sorted by time; empty when the log has none.
     pub truth: Vec<StampedPose>,
+    /// Poses another estimator recorded (the staff SLAM's `SLAM_POSE`), sorted by time, to
+    /// score beside ours; empty when the log has none.
+    pub baseline: Vec<StampedPose>,
     /// Things worth knowing that did not stop the reading (a truncated last event, …).
     pub warnings: Vec<String>,
 }
@@ -94,6 +97,8 @@ pub struct LcmChannels {
     pub odometry: String,
     /// Ground-truth poses, `pose_xyt_t`; a log without them only warns.
     pub truth: Option<String>,
+    /// Another estimator's poses, `pose_xyt_t`; a log without them says nothing.
+    pub baseline: Option<String>,
     /// The lidar's thetas grow clockwise (the Sweep and the RPLIDAR do): beam angle = −theta.
     pub lidar_clockwise: bool,
     /// Range at and beyond which a reading is no return, metres (`lidar_t` has no such field).
@@ -106,12 +111,14 @@ pub struct LcmChannels {
 
 impl Default for LcmChannels {
     /// The 2018 course logs: Scanse Sweep on `LIDAR` (thetas clockwise, checked against the
-    /// staff maps; 40 m is the Sweep's rated range), `ODOMETRY`, simulator truth `TRUE_POSE`.
+    /// staff maps; 40 m is the Sweep's rated range), `ODOMETRY`, simulator truth `TRUE_POSE`,
+    /// the staff SLAM's `SLAM_POSE`.
     fn default() -> Self {
         Self {
             lidar: "LIDAR".into(),
             odometry: "ODOMETRY".into(),
             truth: Some("TRUE_POSE".into()),
+            baseline: Some("SLAM_POSE".into()),
             lidar_clockwise: true,
             max_range_m: 40.0,
             spread_beams_over_rotation: true,
@@ -179,6 +186,8 @@ pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogErr
             log.odometry.push(stamped(&decode(&event)?));
         } else if Some(channel) == channels.truth.as_deref() {
             log.truth.push(stamped(&decode(&event)?));
+        } else if Some(channel) == channels.baseline.as_deref() {
+            log.baseline.push(stamped(&decode(&event)?));
         }
     }
     if let Some(offset) = reader.truncated_tail() {
@@ -219,6 +228,10 @@ pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogErr
             "truth",
             log.truth.windows(2).any(|w| w[1].time_us < w[0].time_us),
         ),
+        (
+            "baseline",
+            log.baseline.windows(2).any(|w| w[1].time_us < w[0].time_us),
+        ),
     ] {
         if unsorted {
             log.warnings
@@ -229,7 +242,11 @@ pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogErr
     if channels.spread_beams_over_rotation {
         spread_beams(&mut log.scans);
     }
-    for (what, poses) in [("odometry", &mut log.odometry), ("truth", &mut log.truth)] {
+    for (what, poses) in [
+        ("odometry", &mut log.odometry),
+        ("truth", &mut log.truth),
+        ("baseline", &mut log.baseline),
+    ] {
         poses.sort_by_key(|p| p.time_us);
         let before = poses.len();
         // The 2018 simulator logs publish every odometry message twice.
@@ -308,6 +325,16 @@ impl RobotLog {
         }
     }
 
+    /// Re-expresses the ground truth in the frame whose origin is `origin` (a pose in the
+    /// truth's frame): a map built by a SLAM that started at the origin, like the course's
+    /// staff maps, is in the frame of the robot's start, not in the motion-capture frame.
+    pub fn reframe_truth(&mut self, origin: Pose2) {
+        let to_origin = origin.inverse();
+        for p in &mut self.truth {
+            p.pose = to_origin.compose(p.pose);
+        }
+    }
+
     /// Drops odometry and truth poses that are not finite or lie absurdly far out (corrupt
     /// data), with a warning: one such pose would otherwise poison every estimate after it.
     pub fn drop_unusable_poses(&mut self) {
@@ -318,7 +345,11 @@ impl RobotLog {
                 && q.theta.is_finite()
                 && q.x.abs().max(q.y.abs()) <= MAX_COORDINATE_M
         };
-        for (what, poses) in [("odometry", &mut self.odometry), ("truth", &mut self.truth)] {
+        for (what, poses) in [
+            ("odometry", &mut self.odometry),
+            ("truth", &mut self.truth),
+            ("baseline", &mut self.baseline),
+        ] {
             let before = poses.len();
             poses.retain(usable);
             if poses.len() < before {
@@ -363,6 +394,29 @@ mod retiming_tests {
         assert!(
             (p.x - 1.0).abs() < 1e-12 && (p.y - 1.1).abs() < 1e-12,
             "{p:?}"
+        );
+    }
+
+    #[test]
+    fn reframed_truth_starts_at_the_origin_and_keeps_its_motion() {
+        let mut log = RobotLog::default();
+        let start = Pose2::new(1.0, 2.0, std::f64::consts::FRAC_PI_2);
+        let ahead = start.compose(Pose2::new(0.5, 0.0, 0.1));
+        for (k, pose) in [start, ahead].into_iter().enumerate() {
+            log.truth.push(StampedPose {
+                time_us: k as i64,
+                pose,
+            });
+        }
+        log.reframe_truth(start);
+        let (a, b) = (log.truth[0].pose, log.truth[1].pose);
+        assert!(
+            a.x.abs() < 1e-12 && a.y.abs() < 1e-12 && a.theta.abs() < 1e-12,
+            "{a:?}"
+        );
+        assert!(
+            (b.x - 0.5).abs() < 1e-12 && b.y.abs() < 1e-12 && (b.theta - 0.1).abs() < 1e-12,
+            "{b:?}"
         );
     }
 

@@ -6,6 +6,7 @@ use crate::files::read_map;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::Summary;
 use robot_core::localization::{LikelihoodField, OdometryModel, ParticleFilter, PreparedScan};
+use robot_core::logs::LcmChannels;
 use robot_core::scan::pose_at;
 use robot_core::slam::SlamConfig;
 use serde::Serialize;
@@ -39,7 +40,7 @@ pub fn run(
 ) -> Result<bool> {
     let log = load_log(
         log_path,
-        Some("TRUE_POSE".into()),
+        LcmChannels::default(),
         TruthTiming::Odometry,
         ScanLatencyArg::Seconds(0.0),
     )?

@@ -8,6 +8,7 @@ use super::slam::{
 use crate::files::read_text;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{parse_relations, relations_error, Summary};
+use robot_core::logs::LcmChannels;
 use robot_core::slam::{SlamConfig, SlamMode, Start};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -72,7 +73,16 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
     if relations.is_empty() {
         bail!("{}: no relations", relations_path.display());
     }
-    let loaded = load_log(log_path, None, TruthTiming::Stamps, args.scan_latency)?;
+    let loaded = load_log(
+        log_path,
+        LcmChannels {
+            truth: None,
+            baseline: None,
+            ..LcmChannels::default()
+        },
+        TruthTiming::Stamps,
+        args.scan_latency,
+    )?;
     let log = &loaded.log;
     let mut config = match &args.slam_config {
         Some(path) => load_slam_config(Some(path))?,

@@ -27,6 +27,8 @@ pub struct SlamArgs {
     pub map: Option<PathBuf>,
     /// The ground-truth channel of an LCM log; "none" for none.
     pub truth: String,
+    /// The channel of another estimator's poses to score beside ours; "none" for none.
+    pub baseline: String,
     /// Particle count.
     pub particles: Option<usize>,
     /// The sensor model.
@@ -45,6 +47,8 @@ pub struct SlamArgs {
     pub scan_latency: ScanLatencyArg,
     /// Where the truth's tracked point sits on the robot.
     pub truth_offset: TruthOffsetArg,
+    /// The frame the poses are measured in.
+    pub truth_frame: TruthFrame,
     /// A TOML file of SLAM parameters.
     pub slam_config: Option<PathBuf>,
     /// Print JSON.
@@ -71,6 +75,25 @@ pub enum TruthTiming {
     ConstantRate,
     /// As logged.
     Stamps,
+}
+
+/// The frame the poses are measured in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TruthFrame {
+    /// The truth's own frame; SLAM starts at the truth's pose.
+    Logged,
+    /// The frame of the robot's start: the truth re-expressed so that it starts at the
+    /// origin, where SLAM starts (the frame of a map the log's own SLAM built).
+    Start,
+}
+
+impl TruthFrame {
+    fn name(self) -> &'static str {
+        match self {
+            TruthFrame::Logged => "logged",
+            TruthFrame::Start => "start",
+        }
+    }
 }
 
 /// How long after they were measured the scans are stamped, relative to the odometry.
@@ -141,8 +164,8 @@ pub fn move_truth(log: &mut RobotLog, offset: TruthOffsetArg, path: &Path) -> Op
         TruthOffsetArg::None => return None,
         TruthOffsetArg::At(p) => p,
         TruthOffsetArg::Auto => {
+            // The report says there is no truth to compare with.
             if log.truth.is_empty() {
-                eprintln!("{}: no ground truth to fit an offset to", path.display());
                 return None;
             }
             let Some(fit) = fit_truth_offset(&log.truth, &log.odometry, TRUTH_OFFSET_STEP_US)
@@ -181,20 +204,17 @@ pub struct LoadedLog {
     pub latency_wall_s: f64,
 }
 
-/// Reads a log, naming the file in errors: the odometry delayed by the scans' `latency`, then
+/// Reads a log (LCM `channels`, or CARMEN), naming the file in errors: the odometry delayed by
+/// the scans' `latency`, then
 /// the ground truth re-timed by `timing` (`Odometry` puts it on the odometry's clock, which is
 /// now the scans'; the others keep it on its own).
 pub fn load_log(
     path: &Path,
-    truth: Option<String>,
+    channels: LcmChannels,
     timing: TruthTiming,
     latency: ScanLatencyArg,
 ) -> Result<LoadedLog> {
     let bytes = read_bytes(path)?;
-    let channels = LcmChannels {
-        truth,
-        ..LcmChannels::default()
-    };
     let mut log = read_log(&bytes, &channels)
         .with_context(|| format!("{}: cannot read log", path.display()))?;
     let started = Instant::now();
@@ -350,6 +370,15 @@ struct Rms {
     pos: f64,
 }
 
+/// The error of the log's own estimator, measured like ours.
+#[derive(Serialize)]
+struct BaselineError {
+    channel: String,
+    poses: usize,
+    rms_m: Rms,
+    rms_theta_rad: f64,
+}
+
 #[derive(Serialize)]
 struct Report {
     mode: &'static str,
@@ -361,9 +390,11 @@ struct Report {
     std_m: Option<Xy>,
     rms_theta_rad: Option<f64>,
     max_pos_m: Option<f64>,
+    baseline: Option<BaselineError>,
     map_agreement: Option<MapAgreement>,
     scan_latency_s: f64,
     truth_offset_m: Option<Xy>,
+    truth_frame: &'static str,
     wall_s: f64,
     data_s: f64,
     realtime_factor: f64,
@@ -371,14 +402,19 @@ struct Report {
 
 /// Runs `botlab slam`.
 pub fn run(args: SlamArgs) -> Result<bool> {
-    let truth_channel = (args.truth != "none").then(|| args.truth.clone());
-    let mut loaded = load_log(
-        &args.log,
-        truth_channel,
-        args.truth_timing,
-        args.scan_latency,
-    )?;
+    let channel = |name: &str| (name != "none").then(|| name.to_owned());
+    let channels = LcmChannels {
+        truth: channel(&args.truth),
+        baseline: channel(&args.baseline),
+        ..LcmChannels::default()
+    };
+    let mut loaded = load_log(&args.log, channels, args.truth_timing, args.scan_latency)?;
     let truth_offset = move_truth(&mut loaded.log, args.truth_offset, &args.log);
+    // Without truth, SLAM starts at the odometry's pose and there is no frame to choose.
+    if args.truth_frame == TruthFrame::Start && !loaded.log.truth.is_empty() {
+        let origin = initial_pose(&loaded.log)?;
+        loaded.log.reframe_truth(origin);
+    }
     let log = &loaded.log;
     let mut config = load_slam_config(args.slam_config.as_deref())?;
     if let Some(n) = args.particles {
@@ -419,6 +455,16 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     let result = replay(log, args.mode, config, map, start);
     let wall_s = result.wall_s + loaded.latency_wall_s;
     let error = trajectory_error(&result.replay.estimates, &log.truth);
+    let baseline = trajectory_error(&log.baseline, &log.truth).map(|e| BaselineError {
+        channel: args.baseline.clone(),
+        poses: log.baseline.len(),
+        rms_m: Rms {
+            x: e.rms_x_m,
+            y: e.rms_y_m,
+            pos: e.rms_pos_m,
+        },
+        rms_theta_rad: e.rms_theta_rad,
+    });
     // Agreement within one cell, after the best shift of up to two cells.
     let agreement = match &args.compare_map {
         Some(path) => map_agreement(&result.replay.map, &read_map(path)?, 0.05, 2),
@@ -447,9 +493,11 @@ pub fn run(args: SlamArgs) -> Result<bool> {
         }),
         rms_theta_rad: error.map(|e| e.rms_theta_rad),
         max_pos_m: error.map(|e| e.max_pos_m),
+        baseline,
         map_agreement: agreement,
         scan_latency_s: loaded.scan_latency_s,
         truth_offset_m: truth_offset.map(|p| Xy { x: p.x, y: p.y }),
+        truth_frame: args.truth_frame.name(),
         wall_s,
         data_s: result.data_s,
         realtime_factor: result.data_s / wall_s.max(1e-9),
@@ -482,6 +530,16 @@ fn print_table(r: &Report, error: Option<&TrajectoryError>) {
             );
         }
         None => println!("no ground truth to compare with"),
+    }
+    if let Some(b) = &r.baseline {
+        println!(
+            "the log's own {} ({} poses) vs truth: RMS position {:.4} m, heading {:.4} rad ({:.2}°)",
+            b.channel,
+            b.poses,
+            b.rms_m.pos,
+            b.rms_theta_rad,
+            b.rms_theta_rad.to_degrees()
+        );
     }
     if let Some(a) = &r.map_agreement {
         println!(
