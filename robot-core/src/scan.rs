@@ -83,10 +83,37 @@ pub fn pose_at(trajectory: &[StampedPose], time_us: i64) -> Option<Pose2> {
     ))
 }
 
+/// Re-expresses `poses` in the frame whose origin is `origin` (a pose in their frame).
+pub fn reframe(poses: &mut [StampedPose], origin: Pose2) {
+    let to_origin = origin.inverse();
+    for p in poses {
+        p.pose = to_origin.compose(p.pose);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::test_support::stamped;
+
+    #[test]
+    fn reframed_poses_start_at_the_origin_and_keep_their_motion() {
+        let start = Pose2::new(1.0, 2.0, std::f64::consts::FRAC_PI_2);
+        let ahead = start.compose(Pose2::new(0.5, 0.0, 0.1));
+        let mut poses = [start, ahead].map(|pose| StampedPose { time_us: 0, pose });
+        reframe(&mut poses, start);
+        let (a, b) = (poses[0].pose, poses[1].pose);
+        assert!(
+            a.x.abs() < 1e-12 && a.y.abs() < 1e-12 && a.theta.abs() < 1e-12,
+            "{a:?}"
+        );
+        assert!(
+            (b.x - 0.5).abs() < 1e-12 && b.y.abs() < 1e-12 && (b.theta - 0.1).abs() < 1e-12,
+            "{b:?}"
+        );
+        reframe(&mut poses, start.inverse());
+        assert!((poses[1].pose.x - ahead.x).abs() < 1e-12, "{:?}", poses[1]);
+    }
 
     #[test]
     fn interpolation_takes_the_short_way_round() {

@@ -93,7 +93,11 @@ fn staff_map(path: &str) -> OccupancyGrid {
 
 fn check_sweep_log(name: &str, scans: usize, odometry: usize, truth: usize) {
     let raw = bytes(&format!("lcm/{name}.log"));
-    let log = read_lcm(&raw, &LcmChannels::default()).expect("log");
+    let channels = LcmChannels {
+        baseline: Some("SLAM_POSE".into()),
+        ..LcmChannels::default()
+    };
+    let log = read_lcm(&raw, &channels).expect("log");
     assert_eq!(log.scans.len(), scans);
     assert_eq!(count(&raw, "LIDAR"), scans);
     // Every ODOMETRY message is in the log twice; the reader keeps one of each.

@@ -6,7 +6,7 @@ use robot_core::eval::{
 };
 use robot_core::grid::OccupancyGrid;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
-use robot_core::scan::pose_at;
+use robot_core::scan::{pose_at, reframe};
 use robot_core::slam::{
     estimate_scan_latency, replay, Replay, ScanLatencyConfig, SlamConfig, SlamMode, Start,
 };
@@ -20,18 +20,20 @@ fn staff_map(name: &str) -> OccupancyGrid {
     OccupancyGrid::from_map_str(&text).expect("map")
 }
 
-/// A Sweep log with its truth re-timed on the odometry's clock, or at its constant rate when
-/// the robot never moves.
+/// A Sweep log with the staff SLAM's poses, its truth re-timed on the odometry's clock, or at
+/// its constant rate when the robot never moves.
 fn sweep_log(name: &str) -> RobotLog {
-    let mut log =
-        read_log(&bytes(&format!("lcm/{name}.log")), &LcmChannels::default()).expect("log");
+    let channels = LcmChannels {
+        baseline: Some("SLAM_POSE".into()),
+        ..LcmChannels::default()
+    };
+    let mut log = read_log(&bytes(&format!("lcm/{name}.log")), &channels).expect("log");
     log.retime_truth();
     log
 }
 
 fn run(log: &RobotLog, mode: SlamMode, map: OccupancyGrid) -> Replay {
-    let t = log.scans[0].time_span_us().1;
-    let start = pose_at(&log.truth, t).unwrap_or(log.truth[0].pose);
+    let start = log.truth_at_start().expect("truth at the start");
     replay(
         &log.scans,
         &log.odometry,
@@ -114,9 +116,8 @@ fn drive_square_log_tracks_the_truth_and_maps_like_the_staff() {
 /// The truth re-expressed in the frame of the robot's start, where SLAM then starts at the
 /// origin.
 fn reframed_at_start(log: &mut RobotLog) {
-    let t = log.scans[0].time_span_us().1;
-    let origin = pose_at(&log.truth, t).unwrap_or(log.truth[0].pose);
-    log.reframe_truth(origin);
+    let origin = log.truth_at_start().expect("truth at the start");
+    reframe(&mut log.truth, origin);
 }
 
 /// The truth tracks a point about 2 cm from the robot's centre of rotation (fitted from the

@@ -95,9 +95,7 @@ enum Command {
         /// the centre in the truth's frame).
         #[arg(long, default_value = "auto")]
         truth_offset: cli::slam::TruthOffsetArg,
-        /// The frame the poses are measured in: the truth's own (SLAM starts at the truth's
-        /// pose), or the robot's start (the truth re-expressed so that it starts at the origin,
-        /// where SLAM starts; the frame of a map the log's own SLAM built from the origin).
+        /// The frame the poses are measured in: the robot's start, or the truth's own.
         #[arg(long, value_enum, default_value_t = cli::slam::TruthFrame::Start)]
         truth_frame: cli::slam::TruthFrame,
         /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).

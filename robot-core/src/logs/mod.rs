@@ -8,7 +8,7 @@ mod truth_timing;
 pub use truth_timing::TruthTimingError;
 
 use crate::geometry::{wrap_angle, Point2, Pose2};
-use crate::scan::{Beam, LidarScan, StampedPose};
+use crate::scan::{pose_at, Beam, LidarScan, StampedPose};
 use lcm::{ChannelCount, EventReader, LcmError, LcmMessage, LidarMsg, PoseXytMsg};
 use std::borrow::Cow;
 use std::io::Read;
@@ -97,7 +97,8 @@ pub struct LcmChannels {
     pub odometry: String,
     /// Ground-truth poses, `pose_xyt_t`; a log without them only warns.
     pub truth: Option<String>,
-    /// Another estimator's poses, `pose_xyt_t`; a log without them says nothing.
+    /// Another estimator's poses, `pose_xyt_t`; a log without them, or with ones that do not
+    /// decode, only warns.
     pub baseline: Option<String>,
     /// The lidar's thetas grow clockwise (the Sweep and the RPLIDAR do): beam angle = −theta.
     pub lidar_clockwise: bool,
@@ -112,13 +113,13 @@ pub struct LcmChannels {
 impl Default for LcmChannels {
     /// The 2018 course logs: Scanse Sweep on `LIDAR` (thetas clockwise, checked against the
     /// staff maps; 40 m is the Sweep's rated range), `ODOMETRY`, simulator truth `TRUE_POSE`,
-    /// the staff SLAM's `SLAM_POSE`.
+    /// no baseline.
     fn default() -> Self {
         Self {
             lidar: "LIDAR".into(),
             odometry: "ODOMETRY".into(),
             truth: Some("TRUE_POSE".into()),
-            baseline: Some("SLAM_POSE".into()),
+            baseline: None,
             lidar_clockwise: true,
             max_range_m: 40.0,
             spread_beams_over_rotation: true,
@@ -164,13 +165,15 @@ pub fn lidar_scan(msg: &LidarMsg, clockwise: bool, max_range_m: f32) -> LidarSca
     }
 }
 
-/// Reads an LCM log: scans from `channels.lidar`, odometry and truth poses; each sorted by
-/// message time (`utime`), poses repeated exactly dropped (with a warning). A lidar or odometry channel with no events is an error listing the
-/// channels the log has.
+/// Reads an LCM log: scans from `channels.lidar`, odometry, truth and baseline poses; each
+/// sorted by message time (`utime`), poses repeated exactly dropped (with a warning). A lidar
+/// or odometry channel with no events is an error listing the channels the log has.
 pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogError> {
     let mut log = RobotLog::default();
     let mut counts: Vec<ChannelCount> = Vec::new();
     let mut reader = EventReader::new(bytes);
+    // The baseline is only compared with: one that does not decode is dropped, not fatal.
+    let mut baseline_error: Option<LogError> = None;
     for event in reader.by_ref() {
         let event = event?;
         lcm::tally(&mut counts, &event);
@@ -186,8 +189,11 @@ pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogErr
             log.odometry.push(stamped(&decode(&event)?));
         } else if Some(channel) == channels.truth.as_deref() {
             log.truth.push(stamped(&decode(&event)?));
-        } else if Some(channel) == channels.baseline.as_deref() {
-            log.baseline.push(stamped(&decode(&event)?));
+        } else if Some(channel) == channels.baseline.as_deref() && baseline_error.is_none() {
+            match decode::<PoseXytMsg>(&event) {
+                Ok(msg) => log.baseline.push(stamped(&msg)),
+                Err(e) => baseline_error = Some(e),
+            }
         }
     }
     if let Some(offset) = reader.truncated_tail() {
@@ -207,36 +213,24 @@ pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogErr
             });
         }
     }
-    if let Some(truth) = &channels.truth {
-        if log.truth.is_empty() {
+    for (what, channel, poses) in [
+        ("truth", &channels.truth, &log.truth),
+        ("baseline", &channels.baseline, &log.baseline),
+    ] {
+        let unread = what == "baseline" && baseline_error.is_some();
+        if let Some(channel) = channel.as_ref().filter(|_| poses.is_empty() && !unread) {
             log.warnings.push(format!(
-                "no truth: channel {truth} not in log; channels: {}",
+                "no {what}: channel {channel} not in log; channels: {}",
                 list_channels(&counts)
             ));
         }
     }
-    for (what, unsorted) in [
-        (
-            "scans",
-            log.scans.windows(2).any(|w| w[1].time_us < w[0].time_us),
-        ),
-        (
-            "odometry",
-            log.odometry.windows(2).any(|w| w[1].time_us < w[0].time_us),
-        ),
-        (
-            "truth",
-            log.truth.windows(2).any(|w| w[1].time_us < w[0].time_us),
-        ),
-        (
-            "baseline",
-            log.baseline.windows(2).any(|w| w[1].time_us < w[0].time_us),
-        ),
-    ] {
-        if unsorted {
-            log.warnings
-                .push(format!("{what} not in time order; sorted"));
-        }
+    if let Some(e) = baseline_error {
+        log.warnings.push(format!("no baseline: {e}"));
+        log.baseline.clear();
+    }
+    if log.scans.windows(2).any(|w| w[1].time_us < w[0].time_us) {
+        log.warnings.push("scans not in time order; sorted".into());
     }
     log.scans.sort_by_key(|s| s.time_us);
     if channels.spread_beams_over_rotation {
@@ -247,6 +241,10 @@ pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogErr
         ("truth", &mut log.truth),
         ("baseline", &mut log.baseline),
     ] {
+        if poses.windows(2).any(|w| w[1].time_us < w[0].time_us) {
+            log.warnings
+                .push(format!("{what} not in time order; sorted"));
+        }
         poses.sort_by_key(|p| p.time_us);
         let before = poses.len();
         // The 2018 simulator logs publish every odometry message twice.
@@ -303,6 +301,9 @@ pub fn read_log(bytes: &[u8], lcm_channels: &LcmChannels) -> Result<RobotLog, Lo
     Ok(log)
 }
 
+/// How long after SLAM's start the truth may begin and still give its start pose, µs.
+const TRUTH_START_GAP_US: i64 = 1_000_000;
+
 /// Poses farther out than this are taken for corrupt data, metres.
 const MAX_COORDINATE_M: f64 = 1e6;
 
@@ -325,17 +326,27 @@ impl RobotLog {
         }
     }
 
-    /// Re-expresses the ground truth in the frame whose origin is `origin` (a pose in the
-    /// truth's frame): a map built by a SLAM that started at the origin, like the course's
-    /// staff maps, is in the frame of the robot's start, not in the motion-capture frame.
-    pub fn reframe_truth(&mut self, origin: Pose2) {
-        let to_origin = origin.inverse();
-        for p in &mut self.truth {
-            p.pose = to_origin.compose(p.pose);
-        }
+    /// The time of the first scan the odometry covers: the first one SLAM processes.
+    pub fn first_scan_time_us(&self) -> Option<i64> {
+        self.scans
+            .iter()
+            .map(|s| s.time_span_us().1)
+            .find(|&t| pose_at(&self.odometry, t).is_some())
     }
 
-    /// Drops odometry and truth poses that are not finite or lie absurdly far out (corrupt
+    /// The ground truth where SLAM starts (at [`Self::first_scan_time_us`]), or its first pose
+    /// when it begins at most `TRUTH_START_GAP_US` later, the robot still at rest there.
+    pub fn truth_at_start(&self) -> Option<Pose2> {
+        let t = self.first_scan_time_us()?;
+        pose_at(&self.truth, t).or_else(|| {
+            self.truth
+                .first()
+                .filter(|p| (0..=TRUTH_START_GAP_US).contains(&(p.time_us - t)))
+                .map(|p| p.pose)
+        })
+    }
+
+    /// Drops odometry, truth and baseline poses that are not finite or lie absurdly far out (corrupt
     /// data), with a warning: one such pose would otherwise poison every estimate after it.
     pub fn drop_unusable_poses(&mut self) {
         let usable = |p: &StampedPose| {
@@ -394,29 +405,6 @@ mod retiming_tests {
         assert!(
             (p.x - 1.0).abs() < 1e-12 && (p.y - 1.1).abs() < 1e-12,
             "{p:?}"
-        );
-    }
-
-    #[test]
-    fn reframed_truth_starts_at_the_origin_and_keeps_its_motion() {
-        let mut log = RobotLog::default();
-        let start = Pose2::new(1.0, 2.0, std::f64::consts::FRAC_PI_2);
-        let ahead = start.compose(Pose2::new(0.5, 0.0, 0.1));
-        for (k, pose) in [start, ahead].into_iter().enumerate() {
-            log.truth.push(StampedPose {
-                time_us: k as i64,
-                pose,
-            });
-        }
-        log.reframe_truth(start);
-        let (a, b) = (log.truth[0].pose, log.truth[1].pose);
-        assert!(
-            a.x.abs() < 1e-12 && a.y.abs() < 1e-12 && a.theta.abs() < 1e-12,
-            "{a:?}"
-        );
-        assert!(
-            (b.x - 0.5).abs() < 1e-12 && b.y.abs() < 1e-12 && (b.theta - 0.1).abs() < 1e-12,
-            "{b:?}"
         );
     }
 
@@ -528,6 +516,52 @@ mod tests {
         };
         let log = read_lcm(&small_log(), &channels).expect("truth is optional");
         assert!(log.warnings.iter().any(|w| w.contains("GROUND_TRUTH")));
+    }
+
+    #[test]
+    fn a_baseline_that_does_not_decode_is_dropped_with_a_warning() {
+        let channels = LcmChannels {
+            baseline: Some("SLAM_POSE".into()),
+            ..LcmChannels::default()
+        };
+        let mut bytes = small_log();
+        bytes.extend(event(4, 5, "SLAM_POSE", &pose_data(13, 0.0, 0.0, 0.0)));
+        let log = read_lcm(&bytes, &channels).expect("log");
+        assert_eq!(log.baseline.len(), 1);
+        bytes.extend(event(5, 6, "SLAM_POSE", &lidar_data(14, &[(1.0, 0.5, 14)])));
+        let log = read_lcm(&bytes, &channels).expect("a bad baseline is not fatal");
+        assert!(log.baseline.is_empty());
+        assert!(
+            log.warnings
+                .iter()
+                .any(|w| w.starts_with("no baseline: event 5 ")),
+            "{:?}",
+            log.warnings
+        );
+        let log = read_lcm(&small_log(), &channels).expect("log");
+        assert!(
+            log.warnings
+                .iter()
+                .any(|w| w.starts_with("no baseline: channel SLAM_POSE not in log")),
+            "{:?}",
+            log.warnings
+        );
+    }
+
+    #[test]
+    fn the_truth_at_the_start_is_taken_where_slam_starts_or_just_after() {
+        let mut log = read_lcm(&small_log(), &LcmChannels::default()).expect("log");
+        // The first scan ends at 16 µs, inside the odometry; the only truth pose is at 12 µs.
+        assert_eq!(log.first_scan_time_us(), Some(16));
+        assert_eq!(log.truth_at_start(), None);
+        log.truth[0].time_us = 500_000;
+        assert_eq!(log.truth_at_start(), Some(Pose2::new(0.0, 1.0, 0.0)));
+        log.truth[0].time_us = 2_000_000;
+        assert_eq!(
+            log.truth_at_start(),
+            None,
+            "the robot may have moved by then"
+        );
     }
 
     #[test]

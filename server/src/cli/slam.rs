@@ -10,7 +10,7 @@ use robot_core::geometry::{Point2, Pose2};
 use robot_core::grid::OccupancyGrid;
 use robot_core::localization::SensorModelKind;
 use robot_core::logs::{read_log, LcmChannels, RobotLog};
-use robot_core::scan::{pose_at, StampedPose};
+use robot_core::scan::{pose_at, reframe, StampedPose};
 use robot_core::slam::{self, ScanLatencyConfig, SlamConfig, SlamMode, Start};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -80,10 +80,10 @@ pub enum TruthTiming {
 /// The frame the poses are measured in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum TruthFrame {
-    /// The truth's own frame; SLAM starts at the truth's pose.
+    /// The truth's own frame: SLAM starts at the truth's pose, the baseline is moved there.
     Logged,
-    /// The frame of the robot's start: the truth re-expressed so that it starts at the
-    /// origin, where SLAM starts (the frame of a map the log's own SLAM built).
+    /// The frame of the robot's start, where SLAM and the baseline start at the origin: the
+    /// truth re-expressed to start there (the frame of a map the log's own SLAM built).
     Start,
 }
 
@@ -143,7 +143,12 @@ impl std::str::FromStr for TruthOffsetArg {
         }
         let parts: Vec<Option<f64>> = text
             .split(',')
-            .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.abs() <= 1.0))
+            .map(|p| {
+                p.trim()
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| v.abs() <= MAX_TRUTH_OFFSET_M)
+            })
             .collect();
         match parts[..] {
             [Some(x), Some(y)] => Ok(Self::At(Point2::new(x, y))),
@@ -153,6 +158,11 @@ impl std::str::FromStr for TruthOffsetArg {
         }
     }
 }
+
+/// The largest offset of the truth's tracked point from the centre of rotation, metres.
+const MAX_TRUTH_OFFSET_M: f64 = 1.0;
+/// How far from 1 the odometry's scale may be fitted for the offset to be believed.
+const MAX_ODOMETRY_SCALE_ERROR: f64 = 0.1;
 
 /// The truth's steps the offset is fitted over, µs.
 const TRUTH_OFFSET_STEP_US: i64 = 400_000;
@@ -176,13 +186,24 @@ pub fn move_truth(log: &mut RobotLog, offset: TruthOffsetArg, path: &Path) -> Op
                 );
                 return None;
             };
+            let fitted = format!(
+                "({:.4}, {:.4}) m in the truth's frame (fitted over {} turns; odometry scale {:.4})",
+                fit.offset_m.x, fit.offset_m.y, fit.turns, fit.odometry_scale
+            );
+            // A fit this far out, or one that needs the odometry this far off scale, is one
+            // of a truth whose timing does not match the odometry's.
+            if fit.offset_m.x.abs().max(fit.offset_m.y.abs()) > MAX_TRUTH_OFFSET_M
+                || (fit.odometry_scale - 1.0).abs() > MAX_ODOMETRY_SCALE_ERROR
+            {
+                eprintln!(
+                    "{}: implausible centre of rotation {fitted}; the truth is used as logged",
+                    path.display()
+                );
+                return None;
+            }
             eprintln!(
-                "{}: the robot's centre of rotation is at ({:.4}, {:.4}) m in the truth's frame (fitted over {} turns; odometry scale {:.4})",
-                path.display(),
-                fit.offset_m.x,
-                fit.offset_m.y,
-                fit.turns,
-                fit.odometry_scale
+                "{}: the robot's centre of rotation is at {fitted}",
+                path.display()
             );
             fit.offset_m
         }
@@ -205,9 +226,8 @@ pub struct LoadedLog {
 }
 
 /// Reads a log (LCM `channels`, or CARMEN), naming the file in errors: the odometry delayed by
-/// the scans' `latency`, then
-/// the ground truth re-timed by `timing` (`Odometry` puts it on the odometry's clock, which is
-/// now the scans'; the others keep it on its own).
+/// the scans' `latency`, then the ground truth re-timed by `timing` (`Odometry` puts it on the
+/// odometry's clock, which is now the scans'; the others keep it on its own).
 pub fn load_log(
     path: &Path,
     channels: LcmChannels,
@@ -343,18 +363,35 @@ pub fn replay(
 }
 
 /// Where the robot starts: the ground truth at the first scan the odometry covers (the first
-/// SLAM processes) if there is truth (so errors are measured in the truth's frame), else the
-/// odometry.
+/// SLAM processes) if there is truth, else the odometry.
 pub fn initial_pose(log: &RobotLog) -> Result<Pose2> {
     let t = log
-        .scans
-        .iter()
-        .map(|s| s.time_span_us().1)
-        .find(|&t| pose_at(&log.odometry, t).is_some())
+        .first_scan_time_us()
         .context("no scan lies within the odometry's time span")?;
-    pose_at(&log.truth, t)
+    log.truth_at_start()
         .or_else(|| pose_at(&log.odometry, t))
         .context("no pose at the first scan")
+}
+
+/// Puts the truth and the baseline in `frame` and returns where SLAM starts. The baseline is
+/// taken to start at the origin, as the staff SLAM's `SLAM_POSE` does.
+fn frame_poses(log: &mut RobotLog, frame: TruthFrame) -> Result<Pose2> {
+    if log.truth.is_empty() {
+        return initial_pose(log);
+    }
+    let origin = log.truth_at_start().context(
+        "the truth does not cover the first scan SLAM processes (--truth none replays without it)",
+    )?;
+    match frame {
+        TruthFrame::Start => {
+            reframe(&mut log.truth, origin);
+            Ok(Pose2::default())
+        }
+        TruthFrame::Logged => {
+            reframe(&mut log.baseline, origin.inverse());
+            Ok(origin)
+        }
+    }
 }
 
 #[derive(Serialize)]
@@ -370,11 +407,21 @@ struct Rms {
     pos: f64,
 }
 
+impl From<&TrajectoryError> for Rms {
+    fn from(e: &TrajectoryError) -> Self {
+        Self {
+            x: e.rms_x_m,
+            y: e.rms_y_m,
+            pos: e.rms_pos_m,
+        }
+    }
+}
+
 /// The error of the log's own estimator, measured like ours.
 #[derive(Serialize)]
 struct BaselineError {
     channel: String,
-    poses: usize,
+    compared: usize,
     rms_m: Rms,
     rms_theta_rad: f64,
 }
@@ -408,13 +455,21 @@ pub fn run(args: SlamArgs) -> Result<bool> {
         baseline: channel(&args.baseline),
         ..LcmChannels::default()
     };
+    if let Some(baseline) = &channels.baseline {
+        for (role, name) in [
+            ("lidar", Some(&channels.lidar)),
+            ("odometry", Some(&channels.odometry)),
+            ("truth", channels.truth.as_ref()),
+        ] {
+            if Some(baseline) == name {
+                bail!("--baseline {baseline} is the {role} channel: name another estimator's poses, or none");
+            }
+        }
+    }
     let mut loaded = load_log(&args.log, channels, args.truth_timing, args.scan_latency)?;
     let truth_offset = move_truth(&mut loaded.log, args.truth_offset, &args.log);
-    // Without truth, SLAM starts at the odometry's pose and there is no frame to choose.
-    if args.truth_frame == TruthFrame::Start && !loaded.log.truth.is_empty() {
-        let origin = initial_pose(&loaded.log)?;
-        loaded.log.reframe_truth(origin);
-    }
+    let initial = frame_poses(&mut loaded.log, args.truth_frame)
+        .with_context(|| format!("{}", args.log.display()))?;
     let log = &loaded.log;
     let mut config = load_slam_config(args.slam_config.as_deref())?;
     if let Some(n) = args.particles {
@@ -446,7 +501,6 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     if args.global && !matches!(args.mode, SlamMode::LocalizationOnly | SlamMode::Full) {
         bail!("--global localizes: it needs --mode localization-only or full");
     }
-    let initial = initial_pose(log)?;
     let start = if args.global {
         Start::Global
     } else {
@@ -457,12 +511,8 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     let error = trajectory_error(&result.replay.estimates, &log.truth);
     let baseline = trajectory_error(&log.baseline, &log.truth).map(|e| BaselineError {
         channel: args.baseline.clone(),
-        poses: log.baseline.len(),
-        rms_m: Rms {
-            x: e.rms_x_m,
-            y: e.rms_y_m,
-            pos: e.rms_pos_m,
-        },
+        compared: e.compared,
+        rms_m: Rms::from(&e),
         rms_theta_rad: e.rms_theta_rad,
     });
     // Agreement within one cell, after the best shift of up to two cells.
@@ -482,11 +532,7 @@ pub fn run(args: SlamArgs) -> Result<bool> {
         skipped: result.replay.skipped,
         loops_closed: result.replay.closures,
         map_conflicts: result.replay.map_conflicts,
-        rms_m: error.map(|e| Rms {
-            x: e.rms_x_m,
-            y: e.rms_y_m,
-            pos: e.rms_pos_m,
-        }),
+        rms_m: error.as_ref().map(Rms::from),
         std_m: error.map(|e| Xy {
             x: e.std_x_m,
             y: e.std_y_m,
@@ -533,9 +579,9 @@ fn print_table(r: &Report, error: Option<&TrajectoryError>) {
     }
     if let Some(b) = &r.baseline {
         println!(
-            "the log's own {} ({} poses) vs truth: RMS position {:.4} m, heading {:.4} rad ({:.2}°)",
+            "the log's own {} vs truth over {} poses: RMS position {:.4} m, heading {:.4} rad ({:.2}°)",
             b.channel,
-            b.poses,
+            b.compared,
             b.rms_m.pos,
             b.rms_theta_rad,
             b.rms_theta_rad.to_degrees()
@@ -565,6 +611,69 @@ pub fn write_map(path: &Path, map: &OccupancyGrid) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use robot_core::scan::{Beam, LidarScan};
+
+    /// A robot at rest at `at` in the truth's frame, with odometry and a baseline at the
+    /// origin, and one scan at 100 ms.
+    fn resting_log(at: Pose2, truth_from_us: i64) -> RobotLog {
+        let stamped = |time_us, pose| StampedPose { time_us, pose };
+        RobotLog {
+            scans: vec![LidarScan {
+                time_us: 100_000,
+                beams: vec![Beam {
+                    range_m: 1.0,
+                    angle_rad: 0.0,
+                    time_us: 100_000,
+                }],
+                max_range_m: 10.0,
+            }],
+            odometry: vec![
+                stamped(0, Pose2::default()),
+                stamped(200_000, Pose2::default()),
+            ],
+            truth: vec![
+                stamped(truth_from_us, at),
+                stamped(truth_from_us + 200_000, at),
+            ],
+            baseline: vec![stamped(100_000, Pose2::default())],
+            warnings: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn the_start_frame_moves_the_truth_to_the_origin_and_the_logged_one_the_baseline_to_it() {
+        let at = Pose2::new(1.0, 2.0, 0.5);
+        let mut log = resting_log(at, 0);
+        assert_eq!(
+            frame_poses(&mut log, TruthFrame::Start).ok(),
+            Some(Pose2::default())
+        );
+        let p = log.truth[0].pose;
+        assert!(p.x.abs() + p.y.abs() + p.theta.abs() < 1e-12, "{p:?}");
+        assert_eq!(log.baseline[0].pose, Pose2::default());
+
+        let mut log = resting_log(at, 0);
+        assert_eq!(frame_poses(&mut log, TruthFrame::Logged).ok(), Some(at));
+        assert_eq!(log.truth[0].pose, at);
+        let b = log.baseline[0].pose;
+        assert!(
+            (b.x - 1.0).abs() + (b.y - 2.0).abs() + (b.theta - 0.5).abs() < 1e-12,
+            "{b:?}"
+        );
+    }
+
+    #[test]
+    fn a_truth_that_begins_long_after_the_start_gives_no_frame() {
+        let mut log = resting_log(Pose2::new(1.0, 2.0, 0.5), 1_500_000);
+        let err = frame_poses(&mut log, TruthFrame::Start).expect_err("no truth at the start");
+        assert!(err.to_string().contains("--truth none"), "{err}");
+        let mut log = resting_log(Pose2::new(1.0, 2.0, 0.5), 0);
+        log.truth.clear();
+        assert_eq!(
+            frame_poses(&mut log, TruthFrame::Start).ok(),
+            Some(Pose2::default())
+        );
+    }
 
     #[test]
     fn truth_offset_is_none_auto_or_a_point() {
