@@ -529,23 +529,15 @@ mod tests {
         let log = read_lcm(&bytes, &channels).expect("log");
         assert_eq!(log.baseline.len(), 1);
         bytes.extend(event(5, 6, "SLAM_POSE", &lidar_data(14, &[(1.0, 0.5, 14)])));
+        let warned = |log: &RobotLog, start: &str| {
+            let found = log.warnings.iter().any(|w| w.starts_with(start));
+            assert!(found, "{start:?} not in {:?}", log.warnings);
+        };
         let log = read_lcm(&bytes, &channels).expect("a bad baseline is not fatal");
         assert!(log.baseline.is_empty());
-        assert!(
-            log.warnings
-                .iter()
-                .any(|w| w.starts_with("no baseline: event 5 ")),
-            "{:?}",
-            log.warnings
-        );
+        warned(&log, "no baseline: event 5 ");
         let log = read_lcm(&small_log(), &channels).expect("log");
-        assert!(
-            log.warnings
-                .iter()
-                .any(|w| w.starts_with("no baseline: channel SLAM_POSE not in log")),
-            "{:?}",
-            log.warnings
-        );
+        warned(&log, "no baseline: channel SLAM_POSE not in log");
     }
 
     #[test]
