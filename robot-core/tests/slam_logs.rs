@@ -20,14 +20,19 @@ fn staff_map(name: &str) -> OccupancyGrid {
     OccupancyGrid::from_map_str(&text).expect("map")
 }
 
-/// A Sweep log with the staff SLAM's poses, its truth re-timed on the odometry's clock, or at
-/// its constant rate when the robot never moves.
-fn sweep_log(name: &str) -> RobotLog {
+/// A Sweep log with the staff SLAM's poses.
+fn read_sweep_log(name: &str) -> RobotLog {
     let channels = LcmChannels {
         baseline: Some("SLAM_POSE".into()),
         ..LcmChannels::default()
     };
-    let mut log = read_log(&bytes(&format!("lcm/{name}.log")), &channels).expect("log");
+    read_log(&bytes(&format!("lcm/{name}.log")), &channels).expect("log")
+}
+
+/// A Sweep log with its truth re-timed on the odometry's clock, or at its constant rate when
+/// the robot never moves.
+fn sweep_log(name: &str) -> RobotLog {
+    let mut log = read_sweep_log(name);
     log.retime_truth();
     log
 }
@@ -88,9 +93,9 @@ fn convex_log_global_localization_finds_the_robot() {
     assert!(error.max_pos_m < 0.05, "after the burn-in: {error:?}");
 }
 
-/// The drive-square log's truth arrives in bursts (stamps up to 1.6 s late) and, even at rest
-/// where timing cannot matter, disagrees with the staff map by 1.5–4.5 cm: these bounds hold
-/// what was measured (0.049 and 0.042 m RMS), not the 0.03 and 0.02 targets.
+/// As logged: the truth's tracked point in the motion-capture room's frame, which is neither
+/// where SLAM puts the robot nor the staff map's frame (the targets are checked below, where
+/// they apply).
 #[test]
 fn drive_square_log_tracks_the_truth_and_maps_like_the_staff() {
     let name = "sweep_drive_square_10mx10m_5cm";
@@ -120,24 +125,6 @@ fn reframed_at_start(log: &mut RobotLog) {
     reframe(&mut log.truth, origin);
 }
 
-/// The truth tracks a point about 2 cm from the robot's centre of rotation (fitted from the
-/// truth and the odometry alone); measured there, full SLAM's error drops by a third.
-#[test]
-fn drive_square_truth_moved_to_the_centre_of_rotation_agrees_better() {
-    let mut log = sweep_log("sweep_drive_square_10mx10m_5cm");
-    let map = empty_like(&staff_map("sweep_drive_square_10mx10m_5cm"));
-    let as_logged = rms(&log, &run(&log, SlamMode::Full, map.clone()));
-    let fit = fit_truth_offset(&log.truth, &log.odometry, 400_000).expect("the robot turns");
-    assert!(
-        (0.01..=0.025).contains(&fit.offset_m.x) && fit.offset_m.y.abs() <= 0.015,
-        "{fit:?}"
-    );
-    log.move_truth(fit.offset_m);
-    let moved = rms(&log, &run(&log, SlamMode::Full, map));
-    assert!(moved <= 0.036, "{moved} m");
-    assert!(moved < 0.8 * as_logged, "{moved} vs {as_logged} m");
-}
-
 /// The staff SLAM started at the origin (its `SLAM_POSE` is zero until the robot moves), so
 /// its map is in the frame of the robot's start. The convex log's robot never moves: as
 /// logged, localization's heading error is just the truth's start heading (1.3°); in the
@@ -163,22 +150,37 @@ fn convex_staff_map_is_in_the_frame_of_the_robot_s_start() {
     assert!(rms(&log, &localized) <= 0.02, "{} m", rms(&log, &localized));
 }
 
-/// Measured at the centre of rotation in the staff map's frame, localization on the staff map
-/// is within 3.5 cm RMS of the truth, and closer than the staff SLAM's own poses measured the
-/// same way.
+/// Measured as `botlab slam` measures by default: the odometry on the scans' clock, the truth
+/// moved to the robot's centre of rotation (about 2.7 cm from the tracked point, fitted from
+/// the truth and the odometry alone) and in the frame of the robot's start (the staff map's).
+/// There both targets hold, with the staff SLAM's own poses more than twice as far off.
 #[test]
-fn drive_square_localization_beats_the_staff_slam_on_its_own_map() {
+fn drive_square_meets_the_targets_at_the_centre_of_rotation_in_the_staff_map_frame() {
     let name = "sweep_drive_square_10mx10m_5cm";
-    let (mut log, map) = (sweep_log(name), staff_map(name));
+    let map = staff_map(name);
+    let logged = sweep_log(name);
+    let as_logged = rms(&logged, &run(&logged, SlamMode::Full, empty_like(&map)));
+    let mut log = read_sweep_log(name);
+    let latency = estimate_scan_latency(&log.scans, &log.odometry, &ScanLatencyConfig::default())
+        .expect("the robot turns");
+    log.delay_odometry((latency.latency_s * 1e6).round() as i64);
+    log.retime_truth();
     let fit = fit_truth_offset(&log.truth, &log.odometry, 400_000).expect("the robot turns");
+    assert!(
+        (0.01..=0.025).contains(&fit.offset_m.x) && (0.01..=0.025).contains(&fit.offset_m.y),
+        "{fit:?}"
+    );
     log.move_truth(fit.offset_m);
     reframed_at_start(&mut log);
-    let ours = rms(&log, &run(&log, SlamMode::LocalizationOnly, map));
+    let full = rms(&log, &run(&log, SlamMode::Full, empty_like(&map)));
+    let localized = rms(&log, &run(&log, SlamMode::LocalizationOnly, map));
     let staff = trajectory_error(&log.baseline, &log.truth)
         .expect("the log has SLAM_POSE")
         .rms_pos_m;
-    assert!(ours <= 0.035, "{ours} m");
-    assert!(ours < 0.8 * staff, "{ours} vs the staff's {staff} m");
+    assert!(full <= 0.03, "full SLAM {full} m");
+    assert!(full < 0.6 * as_logged, "{full} vs {as_logged} m as logged");
+    assert!(localized <= 0.02, "localization {localized} m");
+    assert!(localized.max(full) < 0.6 * staff, "the staff's {staff} m");
 }
 
 #[test]

@@ -19,6 +19,8 @@ const MOVING_WINDOW_US: i64 = 100_000;
 const MIN_RUN_POSES: usize = 10;
 /// Runs closer than this are one run: a short pause may not show in both trajectories.
 const MIN_PAUSE_US: i64 = 500_000;
+/// Legs of one kind of motion shorter than this are part of the leg before.
+const MIN_LEG_US: i64 = 300_000;
 
 /// Why the truth could not be re-timed against the odometry.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
@@ -36,18 +38,76 @@ pub enum TruthTimingError {
     },
 }
 
-/// Cumulative progress along a trajectory: distance plus `TURN_RADIUS_M` per radian turned.
-fn progress(poses: &[StampedPose]) -> Vec<f64> {
-    let mut total = 0.0;
+/// Each pose's step from the one before: (distance, `TURN_RADIUS_M` per radian turned), metres.
+fn steps(poses: &[StampedPose]) -> Vec<(f64, f64)> {
     let mut out = Vec::with_capacity(poses.len());
-    for (k, p) in poses.iter().enumerate() {
-        if let Some(before) = k.checked_sub(1).map(|j| &poses[j]) {
-            total += before.pose.position().distance_to(p.pose.position())
-                + TURN_RADIUS_M * wrap_angle(p.pose.theta - before.pose.theta).abs();
-        }
-        out.push(total);
-    }
+    out.push((0.0, 0.0));
+    out.extend(poses.windows(2).map(|w| {
+        (
+            w[0].pose.position().distance_to(w[1].pose.position()),
+            TURN_RADIUS_M * wrap_angle(w[1].pose.theta - w[0].pose.theta).abs(),
+        )
+    }));
     out
+}
+
+/// Cumulative progress along a trajectory: distance plus `TURN_RADIUS_M` per radian turned.
+fn progress(steps: &[(f64, f64)]) -> Vec<f64> {
+    steps
+        .iter()
+        .scan(0.0, |total, (d, t)| {
+            *total += d + t;
+            Some(*total)
+        })
+        .collect()
+}
+
+/// How a trajectory moves over the window ahead of a pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Motion {
+    Still,
+    Drive,
+    Turn,
+}
+
+/// A run cut into legs (inclusive index ranges) of one kind of motion each: a run that drives,
+/// turns and drives on has three. A leg shorter than `MIN_LEG_US` joins the one before.
+fn legs(
+    steps: &[(f64, f64)],
+    times_us: &[i64],
+    (a, b): (usize, usize),
+) -> Vec<(usize, usize, Motion)> {
+    let mut legs: Vec<(usize, usize, Motion)> = Vec::new();
+    let mut ahead = a;
+    for k in a..=b {
+        ahead = ahead.max(k);
+        while ahead < b && times_us[ahead + 1] <= times_us[k] + MOVING_WINDOW_US {
+            ahead += 1;
+        }
+        let (d, t) = steps[k + 1..=ahead]
+            .iter()
+            .fold((0.0, 0.0), |(d, t), s| (d + s.0, t + s.1));
+        let motion = match (d + t > MOVING_PROGRESS_M, d >= t) {
+            (false, _) => Motion::Still,
+            (true, true) => Motion::Drive,
+            (true, false) => Motion::Turn,
+        };
+        match legs.last_mut() {
+            Some(last) if last.2 == motion => last.1 = k,
+            _ => legs.push((k, k, motion)),
+        }
+    }
+    // Short legs join the one before, and legs of one kind that then meet become one.
+    let mut merged: Vec<(usize, usize, Motion)> = Vec::new();
+    for leg in legs {
+        match merged.last_mut() {
+            Some(last) if times_us[leg.1] - times_us[leg.0] < MIN_LEG_US || last.2 == leg.2 => {
+                last.1 = leg.1;
+            }
+            _ => merged.push(leg),
+        }
+    }
+    merged
 }
 
 /// The index ranges (inclusive) over which a trajectory moves.
@@ -131,7 +191,9 @@ impl RobotLog {
     /// Re-times the ground truth on the odometry's clock: both trajectories are cut into runs
     /// of motion, paired in order, and each truth pose of a run gets the time at which the
     /// odometry had made the same share of that run's progress (distance, and turning at
-    /// 0.3 m per radian). Standing still, poses are spread evenly between the runs. The
+    /// 0.3 m per radian); leg by leg when both runs drive and turn in the same order, so each
+    /// start and end of a turn is an anchor. Standing still, poses are spread evenly between
+    /// the runs. The
     /// truth's message order is kept; its stamps are not used except to find its runs, at a
     /// constant rate. Returns the largest change from the original stamps, µs; on an error
     /// the truth is left as it was.
@@ -143,7 +205,9 @@ impl RobotLog {
         let original: Vec<i64> = self.truth.iter().map(|p| p.time_us).collect();
         let even_us = even_times(&self.truth);
         let odometry_us: Vec<i64> = self.odometry.iter().map(|p| p.time_us).collect();
-        let (truth_progress, odometry_progress) = (progress(&self.truth), progress(&self.odometry));
+        let (truth_steps, odometry_steps) = (steps(&self.truth), steps(&self.odometry));
+        let (truth_progress, odometry_progress) =
+            (progress(&truth_steps), progress(&odometry_steps));
         let truth_runs = runs(&truth_progress, &even_us);
         let odometry_runs = runs(&odometry_progress, &odometry_us);
         if truth_runs.len() != odometry_runs.len() || truth_runs.is_empty() {
@@ -152,21 +216,40 @@ impl RobotLog {
                 odometry: odometry_runs.len(),
             });
         }
-        // (truth index, time) of every pose in a run, in order.
+        // (truth index, time) of every pose in a run, in order. Paired runs whose legs pair
+        // up too are timed leg by leg: the odometry's turns and drives are off scale by
+        // different amounts, and over a whole run that would shift the truth's turns in time.
         let mut anchors: Vec<(usize, i64)> = Vec::new();
-        for (&(a, b), &(c, d)) in truth_runs.iter().zip(&odometry_runs) {
-            let truth_span = truth_progress[b] - truth_progress[a];
-            let odometry_span = odometry_progress[d] - odometry_progress[c];
-            if truth_span <= 0.0 || odometry_span <= 0.0 {
-                continue;
+        for (&truth_run, &odometry_run) in truth_runs.iter().zip(&odometry_runs) {
+            let truth_legs = legs(&truth_steps, &even_us, truth_run);
+            let odometry_legs = legs(&odometry_steps, &odometry_us, odometry_run);
+            let kinds =
+                |legs: &[(usize, usize, Motion)]| legs.iter().map(|l| l.2).collect::<Vec<_>>();
+            let pairs: Vec<((usize, usize), (usize, usize))> =
+                if kinds(&truth_legs) == kinds(&odometry_legs) {
+                    truth_legs
+                        .iter()
+                        .zip(&odometry_legs)
+                        .map(|(t, o)| ((t.0, t.1), (o.0, o.1)))
+                        .collect()
+                } else {
+                    vec![(truth_run, odometry_run)]
+                };
+            for ((a, b), (c, d)) in pairs {
+                let truth_span = truth_progress[b] - truth_progress[a];
+                let odometry_span = odometry_progress[d] - odometry_progress[c];
+                if truth_span <= 0.0 || odometry_span <= 0.0 {
+                    continue;
+                }
+                let scale = odometry_span / truth_span;
+                anchors.extend((a..=b).map(|k| {
+                    let target =
+                        odometry_progress[c] + (truth_progress[k] - truth_progress[a]) * scale;
+                    let time_us =
+                        time_at_progress(&odometry_progress[c..=d], &odometry_us[c..=d], target);
+                    (k, time_us)
+                }));
             }
-            let scale = odometry_span / truth_span;
-            anchors.extend((a..=b).map(|k| {
-                let target = odometry_progress[c] + (truth_progress[k] - truth_progress[a]) * scale;
-                let time_us =
-                    time_at_progress(&odometry_progress[c..=d], &odometry_us[c..=d], target);
-                (k, time_us)
-            }));
         }
         let (Some(&first), Some(&last)) = (anchors.first(), anchors.last()) else {
             return Err(TruthTimingError::TooFew);
@@ -216,7 +299,9 @@ impl RobotLog {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::Pose2;
     use crate::test_support::stamped;
+    use std::f64::consts::FRAC_PI_2;
 
     #[test]
     fn truth_is_retimed_evenly_between_its_ends() {
@@ -283,6 +368,55 @@ mod tests {
             );
         }
         assert!(log.truth.windows(2).all(|w| w[0].time_us < w[1].time_us));
+    }
+
+    /// Stands 1 s, drives 1 m in 2 s, turns π/2 in place in 1 s, drives 0.5 m in 1 s, stands.
+    /// `drive` and `turn` scale the distances and the turn (an odometry off scale).
+    fn drive_turn_drive(t_s: f64, drive: f64, turn: f64) -> Pose2 {
+        let heading = turn * FRAC_PI_2;
+        let second = |d: f64| Pose2::new(drive + heading.cos() * d, heading.sin() * d, heading);
+        match t_s {
+            t if t < 1.0 => Pose2::default(),
+            t if t < 3.0 => Pose2::new(drive * 0.5 * (t - 1.0), 0.0, 0.0),
+            t if t < 4.0 => Pose2::new(drive, 0.0, heading * (t - 3.0)),
+            t if t < 5.0 => second(drive * 0.5 * (t - 4.0)),
+            _ => second(drive * 0.5),
+        }
+    }
+
+    #[test]
+    fn a_run_that_drives_and_turns_is_timed_leg_by_leg() {
+        let mut log = RobotLog::default();
+        // Odometry driving 10 % long and turning 10 % short: shared out over the whole run,
+        // the truth's drive would end about 90 ms early.
+        for k in 0..=350 {
+            let t = f64::from(k) * 0.02;
+            log.odometry.push(StampedPose {
+                time_us: (t * 1e6) as i64,
+                pose: drive_turn_drive(t, 1.1, 0.9),
+            });
+        }
+        // Truth made at 100 Hz with every 7th frame dropped, delivered in bursts every 0.3 s.
+        let mut made = Vec::new();
+        for k in (0..=700).filter(|k| k % 7 != 3) {
+            let t = f64::from(k) * 0.01;
+            let arrival = ((t / 0.3).ceil() * 0.3 * 1e6) as i64 + k as i64;
+            log.truth.push(StampedPose {
+                time_us: arrival,
+                pose: drive_turn_drive(t, 1.0, 1.0),
+            });
+            made.push((t * 1e6) as i64);
+        }
+        log.retime_truth_by_odometry().expect("runs pair up");
+        let worst_us = log
+            .truth
+            .iter()
+            .zip(&made)
+            .filter(|(_, &m)| (1_050_000..4_950_000).contains(&m))
+            .map(|(p, &m)| (p.time_us - m).abs())
+            .max()
+            .expect("moving poses");
+        assert!(worst_us <= 30_000, "{worst_us} µs");
     }
 
     #[test]
