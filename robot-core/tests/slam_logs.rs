@@ -152,8 +152,10 @@ fn convex_staff_map_is_in_the_frame_of_the_robot_s_start() {
 
 /// Measured as `botlab slam` measures by default: the odometry on the scans' clock, the truth
 /// moved to the robot's centre of rotation (about 2.7 cm from the tracked point, fitted from
-/// the truth and the odometry alone) and in the frame of the robot's start (the staff map's).
-/// There both targets hold, with the staff SLAM's own poses more than twice as far off.
+/// the truth and the odometry alone; the scans, matched on the map built at the truth's
+/// poses, also fit best with y between 1 and 2 cm) and in the frame of the robot's start (the
+/// staff map's). There both targets hold, and the staff SLAM's own poses are off by over 1.6×
+/// as much.
 #[test]
 fn drive_square_meets_the_targets_at_the_centre_of_rotation_in_the_staff_map_frame() {
     let name = "sweep_drive_square_10mx10m_5cm";

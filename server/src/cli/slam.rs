@@ -373,6 +373,21 @@ pub fn initial_pose(log: &RobotLog) -> Result<Pose2> {
         .context("no pose at the first scan")
 }
 
+/// The odometry's trajectory moved to start at `start`, where SLAM starts.
+fn dead_reckoned(odometry: &[StampedPose], start: Pose2) -> Vec<StampedPose> {
+    let Some(first) = odometry.first() else {
+        return Vec::new();
+    };
+    let to_start = start.compose(first.pose.inverse());
+    odometry
+        .iter()
+        .map(|p| StampedPose {
+            time_us: p.time_us,
+            pose: to_start.compose(p.pose),
+        })
+        .collect()
+}
+
 /// Puts the truth and the baseline in `frame` and returns where SLAM starts. The baseline is
 /// taken to start at the origin, as the staff SLAM's `SLAM_POSE` does.
 fn frame_poses(log: &mut RobotLog, frame: TruthFrame) -> Result<Pose2> {
@@ -477,24 +492,30 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     }
     config.sensor.kind = args.sensor;
     config.validate()?;
+    if args.mode == SlamMode::MappingOnly && log.truth.is_empty() {
+        match args.truth.as_str() {
+            "none" => bail!("mapping-only needs ground truth: name its channel with --truth"),
+            channel => bail!("mapping-only needs ground truth: the log has no {channel} channel"),
+        }
+    }
     let map = match (&args.map, args.mode) {
         (Some(path), _) => read_map(path)?,
         (None, SlamMode::LocalizationOnly) => bail!("localization-only needs --map FILE"),
-        (None, _) => {
-            let trajectory = if log.truth.is_empty() {
-                &log.odometry
+        (None, mode) => {
+            // Mapping-only maps at the truth's poses; the other modes must not take even the
+            // grid's placement from the truth, so theirs covers the odometry from SLAM's start.
+            let trajectory = if mode == SlamMode::MappingOnly {
+                log.truth.clone()
             } else {
-                &log.truth
+                dead_reckoned(&log.odometry, initial)
             };
-            grid_around(trajectory, f64::from(config.mapper.max_range_m) + 1.0, 0.05)?
+            grid_around(
+                &trajectory,
+                f64::from(config.mapper.max_range_m) + 1.0,
+                0.05,
+            )?
         }
     };
-    if args.mode == SlamMode::MappingOnly && log.truth.is_empty() {
-        bail!(
-            "mapping-only needs ground truth: the log has no {} channel",
-            args.truth
-        );
-    }
     if args.global && args.map.is_none() {
         bail!("--global needs --map FILE to localize on");
     }
@@ -660,6 +681,25 @@ mod tests {
             (b.x - 1.0).abs() + (b.y - 2.0).abs() + (b.theta - 0.5).abs() < 1e-12,
             "{b:?}"
         );
+    }
+
+    #[test]
+    fn the_grid_covers_the_odometry_moved_to_slam_s_start() {
+        let odometry = [
+            StampedPose {
+                time_us: 0,
+                pose: Pose2::new(5.0, 0.0, 0.0),
+            },
+            StampedPose {
+                time_us: 1,
+                pose: Pose2::new(6.0, 0.0, 0.0),
+            },
+        ];
+        let start = Pose2::new(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        let moved = dead_reckoned(&odometry, start);
+        assert_eq!(moved[0].pose, start);
+        let p = moved[1].pose;
+        assert!(p.x.abs() < 1e-12 && (p.y - 1.0).abs() < 1e-12, "{p:?}");
     }
 
     #[test]
