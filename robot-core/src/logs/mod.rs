@@ -213,12 +213,16 @@ pub fn read_lcm(bytes: &[u8], channels: &LcmChannels) -> Result<RobotLog, LogErr
             });
         }
     }
-    for (what, channel, poses) in [
-        ("truth", &channels.truth, &log.truth),
-        ("baseline", &channels.baseline, &log.baseline),
+    // A baseline that did not decode is reported below, not as missing.
+    for (what, channel, missing) in [
+        ("truth", &channels.truth, log.truth.is_empty()),
+        (
+            "baseline",
+            &channels.baseline,
+            log.baseline.is_empty() && baseline_error.is_none(),
+        ),
     ] {
-        let unread = what == "baseline" && baseline_error.is_some();
-        if let Some(channel) = channel.as_ref().filter(|_| poses.is_empty() && !unread) {
+        if let Some(channel) = channel.as_ref().filter(|_| missing) {
             log.warnings.push(format!(
                 "no {what}: channel {channel} not in log; channels: {}",
                 list_channels(&counts)
@@ -346,8 +350,9 @@ impl RobotLog {
         })
     }
 
-    /// Drops odometry, truth and baseline poses that are not finite or lie absurdly far out (corrupt
-    /// data), with a warning: one such pose would otherwise poison every estimate after it.
+    /// Drops odometry, truth and baseline poses that are not finite or lie absurdly far out
+    /// (corrupt data), with a warning: one such pose would otherwise poison every estimate
+    /// after it.
     pub fn drop_unusable_poses(&mut self) {
         let usable = |p: &StampedPose| {
             let q = p.pose;

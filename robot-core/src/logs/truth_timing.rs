@@ -193,9 +193,8 @@ impl RobotLog {
     /// odometry had made the same share of that run's progress (distance, and turning at
     /// 0.3 m per radian); leg by leg when both runs drive and turn in the same order, so each
     /// start and end of a turn is an anchor. Standing still, poses are spread evenly between
-    /// the runs. The
-    /// truth's message order is kept; its stamps are not used except to find its runs, at a
-    /// constant rate. Returns the largest change from the original stamps, µs; on an error
+    /// the runs. The truth's message order is kept; its stamps are not used except to find its
+    /// runs, at a constant rate. Returns the largest change from the original stamps, µs; on an error
     /// the truth is left as it was.
     pub fn retime_truth_by_odometry(&mut self) -> Result<i64, TruthTimingError> {
         let n = self.truth.len();

@@ -375,17 +375,12 @@ pub fn initial_pose(log: &RobotLog) -> Result<Pose2> {
 
 /// The odometry's trajectory moved to start at `start`, where SLAM starts.
 fn dead_reckoned(odometry: &[StampedPose], start: Pose2) -> Vec<StampedPose> {
-    let Some(first) = odometry.first() else {
-        return Vec::new();
-    };
-    let to_start = start.compose(first.pose.inverse());
-    odometry
-        .iter()
-        .map(|p| StampedPose {
-            time_us: p.time_us,
-            pose: to_start.compose(p.pose),
-        })
-        .collect()
+    let mut moved = odometry.to_vec();
+    if let Some(first) = odometry.first() {
+        // In the frame whose origin is the first pose seen from `start`, it lies at `start`.
+        reframe(&mut moved, first.pose.compose(start.inverse()));
+    }
+    moved
 }
 
 /// Puts the truth and the baseline in `frame` and returns where SLAM starts. The baseline is
@@ -504,16 +499,14 @@ pub fn run(args: SlamArgs) -> Result<bool> {
         (None, mode) => {
             // Mapping-only maps at the truth's poses; the other modes must not take even the
             // grid's placement from the truth, so theirs covers the odometry from SLAM's start.
+            let dead_reckoning;
             let trajectory = if mode == SlamMode::MappingOnly {
-                log.truth.clone()
+                &log.truth
             } else {
-                dead_reckoned(&log.odometry, initial)
+                dead_reckoning = dead_reckoned(&log.odometry, initial);
+                &dead_reckoning
             };
-            grid_around(
-                &trajectory,
-                f64::from(config.mapper.max_range_m) + 1.0,
-                0.05,
-            )?
+            grid_around(trajectory, f64::from(config.mapper.max_range_m) + 1.0, 0.05)?
         }
     };
     if args.global && args.map.is_none() {
