@@ -1,15 +1,7 @@
 //! `botlab`: the MBot's command line: replay, benchmark and test tools for the autonomy core,
 //! and the robot tools (calibration, odometry, square, step response) on the simulated robot.
 
-mod api;
-mod cli;
-mod config;
-mod files;
-mod hw;
-mod plot;
-mod runtime;
-mod serve;
-
+use botlab_server::{cli, serve};
 use clap::{Parser, Subcommand};
 use robot_core::control::ControllerKind;
 use robot_core::localization::SensorModelKind;

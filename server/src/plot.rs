@@ -9,6 +9,7 @@ pub type Series = (Vec<(f64, f64)>, [u8; 3]);
 
 /// One panel's data.
 pub struct Panel {
+    /// The lines drawn.
     pub series: Vec<Series>,
     /// Same scale on both axes (trajectories).
     pub equal_axes: bool,

@@ -16,12 +16,19 @@ use std::sync::{Arc, Mutex};
 
 /// What `serve` was asked for.
 pub struct ServeArgs {
+    /// Where to listen.
     pub bind: SocketAddr,
+    /// The API's token, if given.
     pub token: Option<String>,
+    /// The simulation's speed-up over real time.
     pub speed: f64,
+    /// The simulator's world: a built-in name or a `.world` file.
     pub world: String,
+    /// The simulator's noise seed.
     pub seed: u64,
+    /// Serve the dashboard from here instead of the embedded copy.
     pub web_dir: Option<PathBuf>,
+    /// The robot's TOML configuration.
     pub config: Option<PathBuf>,
     /// The real robot's Pico and lidar ports; the simulator without them.
     pub robot: Option<(PathBuf, PathBuf)>,

@@ -243,26 +243,42 @@ pub struct FrontierDto {
 
 /// The senders of every stream (the runtime's side).
 pub struct Publishers {
+    /// The robot's status.
     pub status: watch::Sender<Status>,
+    /// The fused pose, every control step.
     pub pose: watch::Sender<PoseUpdate>,
+    /// SLAM's map.
     pub map: watch::Sender<Arc<MapSnapshot>>,
+    /// SLAM's particles (x, y, heading, weight).
     pub particles: watch::Sender<Arc<Vec<[f32; 4]>>>,
+    /// The latest lidar scan.
     pub scan: watch::Sender<Arc<ScanUpdate>>,
+    /// The path being followed.
     pub path: watch::Sender<Arc<Vec<PoseDto>>>,
+    /// The firmware loop's recent telemetry.
     pub telemetry: watch::Sender<Arc<Vec<TelemetrySample>>>,
+    /// Exploration's frontiers.
     pub frontiers: watch::Sender<Arc<Vec<FrontierDto>>>,
 }
 
 /// The receivers (the API's side); cheap to clone.
 #[derive(Clone)]
 pub struct Streams {
+    /// The robot's status.
     pub status: watch::Receiver<Status>,
+    /// The fused pose, every control step.
     pub pose: watch::Receiver<PoseUpdate>,
+    /// SLAM's map.
     pub map: watch::Receiver<Arc<MapSnapshot>>,
+    /// SLAM's particles (x, y, heading, weight).
     pub particles: watch::Receiver<Arc<Vec<[f32; 4]>>>,
+    /// The latest lidar scan.
     pub scan: watch::Receiver<Arc<ScanUpdate>>,
+    /// The path being followed.
     pub path: watch::Receiver<Arc<Vec<PoseDto>>>,
+    /// The firmware loop's recent telemetry.
     pub telemetry: watch::Receiver<Arc<Vec<TelemetrySample>>>,
+    /// Exploration's frontiers.
     pub frontiers: watch::Receiver<Arc<Vec<FrontierDto>>>,
 }
 
