@@ -31,13 +31,13 @@ impl RobotConfig {
             return Ok(Self::default());
         }
         let text = read_text(path)?;
-        let config: RobotConfig = toml::from_str(&text)
-            .with_context(|| format!("{}: invalid configuration", path.display()))?;
-        config
-            .runtime
-            .slam
-            .validate()
-            .with_context(|| format!("{}: invalid configuration", path.display()))?;
+        Self::parse(&text).with_context(|| format!("{}: invalid configuration", path.display()))
+    }
+
+    /// Parses and checks a configuration file's text.
+    pub fn parse(text: &str) -> Result<Self> {
+        let config: RobotConfig = toml::from_str(text)?;
+        config.runtime.slam.validate()?;
         Ok(config)
     }
 
