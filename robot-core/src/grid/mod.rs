@@ -35,6 +35,13 @@ pub const fn is_free(log_odds: i8) -> bool {
 /// large needs about 33 bytes a cell.
 pub const MAX_CELLS: usize = 1 << 26;
 
+/// The finest cell accepted, m: a centimetre lidar needs no finer, and finer cells make every
+/// algorithm whose reach is set in metres (the likelihood field's kernel, the obstacle margin,
+/// rays) cost the square of it.
+pub const MIN_RESOLUTION_M: f64 = 0.005;
+/// The coarsest cell accepted, m (Moving AI's grids are read at one cell a metre).
+pub const MAX_RESOLUTION_M: f64 = 1.0;
+
 /// The 8 neighbour offsets of a cell, the 4 straight ones first.
 pub const NEIGHBOURS_8: [(i64, i64); 8] = [
     (1, 0),
@@ -74,8 +81,8 @@ pub enum GridError {
         /// Rows asked for.
         height: u64,
     },
-    /// The cell size is not a positive finite number.
-    #[error("resolution {0} m is not a positive finite number")]
+    /// The cell size is not within [`MIN_RESOLUTION_M`]…[`MAX_RESOLUTION_M`].
+    #[error("resolution {0} m is outside {MIN_RESOLUTION_M}…{MAX_RESOLUTION_M} m per cell")]
     BadResolution(f64),
     /// The origin is not finite.
     #[error("origin ({0}, {1}) is not finite")]
@@ -182,7 +189,7 @@ impl OccupancyGrid {
         if width == 0 || height == 0 || cells.is_none_or(|n| n > MAX_CELLS as u64) {
             return Err(GridError::BadSize { width, height });
         }
-        if !(resolution_m.is_finite() && resolution_m > 0.0) {
+        if !(MIN_RESOLUTION_M..=MAX_RESOLUTION_M).contains(&resolution_m) {
             return Err(GridError::BadResolution(resolution_m));
         }
         if !origin.is_finite() {
@@ -364,6 +371,14 @@ mod tests {
             OccupancyGrid::new(3, 3, f64::NAN, o),
             Err(GridError::BadResolution(_))
         ));
+        for too_fine_or_coarse in [1e-5, 0.0049, 1.01, f64::INFINITY] {
+            assert!(matches!(
+                OccupancyGrid::new(3, 3, too_fine_or_coarse, o),
+                Err(GridError::BadResolution(_))
+            ));
+        }
+        assert!(OccupancyGrid::new(3, 3, MIN_RESOLUTION_M, o).is_ok());
+        assert!(OccupancyGrid::new(3, 3, MAX_RESOLUTION_M, o).is_ok());
         assert!(matches!(
             OccupancyGrid::new(3, 3, 0.1, Point2::new(f64::NAN, 0.0)),
             Err(GridError::BadOrigin(..))

@@ -113,6 +113,11 @@ impl Default for SensorModelConfig {
     }
 }
 
+/// The likelihood field's kernel reaches at most this many cells from an obstacle (4σ is 40
+/// cells at the finest grid and the default σ): whatever σ and the cell size are, building the
+/// field costs at most (2·64 + 1)² cells per occupied cell.
+pub const MAX_KERNEL_REACH_CELLS: i64 = 64;
+
 /// The likelihood field: a table of per-cell log-likelihoods of a beam ending there. The
 /// Gaussian is cut at 4σ, so each occupied cell only raises the cells within 4σ of it: the
 /// field is built by stamping that small kernel around every occupied cell, which is exact and
@@ -143,7 +148,7 @@ impl LikelihoodField {
         };
         let floor = log_p_at(f64::INFINITY);
         let res = grid.resolution_m();
-        let reach = (4.0 * c.sigma_hit_m / res).floor() as i64;
+        let reach = ((4.0 * c.sigma_hit_m / res).floor() as i64).clamp(0, MAX_KERNEL_REACH_CELLS);
         let mut kernel: Vec<(i64, i64, f32)> = (-reach..=reach)
             .flat_map(|dy| (-reach..=reach).map(move |dx| (dx, dy)))
             .filter_map(|(dx, dy)| {
@@ -447,6 +452,19 @@ mod tests {
                 "cell {i}: {value} vs {expected}"
             );
         }
+    }
+
+    #[test]
+    fn the_kernel_is_bounded_whatever_sigma_and_the_cell_size() {
+        let grid = OccupancyGrid::new(8, 8, crate::grid::MIN_RESOLUTION_M, Point2::default())
+            .expect("grid");
+        let config = SensorModelConfig {
+            sigma_hit_m: 1e6,
+            ..Default::default()
+        };
+        let field = LikelihoodField::new(&grid, config);
+        let side = (2 * MAX_KERNEL_REACH_CELLS + 1) as usize;
+        assert!(field.kernel.len() <= side * side, "{}", field.kernel.len());
     }
 
     #[test]
