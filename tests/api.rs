@@ -559,6 +559,30 @@ async fn the_estop_cancels_the_goal_stops_the_motors_and_refuses_commands_until_
 // Gains, SLAM, maps, localization, exploration
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn releasing_the_estop_does_not_move_the_robot() {
+    let server = Server::start();
+    let start = pose(&server.ready().await["truth"]);
+    server
+        .post("/api/teleop", r#"{"vx":0.4,"wz":0}"#)
+        .await
+        .assert_ok();
+    server
+        .wait_for("the robot to drive", secs(3.0), |s| {
+            pose(&s["truth"]).0 > start.0 + 0.15
+        })
+        .await;
+    server.post_empty("/api/estop").await.assert_ok();
+    // At rest under the e-stop (0.3 s is 3 s of robot time at 10×).
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let before = pose(&server.status().await["truth"]);
+    server.delete("/api/estop").await.assert_ok();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let after = pose(&server.status().await["truth"]);
+    let lurch = (after.0 - before.0).hypot(after.1 - before.1);
+    assert!(lurch < 0.005, "the release moved the robot {lurch} m");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cancelling_a_goal_stops_the_robot() {
     let server = Server::start();
     let start = pose(&server.ready().await["truth"]);

@@ -267,6 +267,19 @@ impl WheelSpeedController {
         self.measured = [0.0; 2];
     }
 
+    /// Takes up control again after the loop did not run it (a raw PWM override such as the
+    /// e-stop, or a watchdog stop): the acceleration limit starts from the measured body speed
+    /// (vx m/s, wz rad/s) and the PIDs from nothing, so the first command after the pause is
+    /// followed from where the robot is, not from where the loop left off.
+    pub fn restart(&mut self, measured_body: [f32; 2], measured_wheels: [f32; 2]) {
+        let finite = |v: f32| if v.is_finite() { v } else { 0.0 };
+        self.vx.set(finite(measured_body[0]));
+        self.wz.set(finite(measured_body[1]));
+        self.angular.reset();
+        self.wheels.iter_mut().for_each(Pid::reset);
+        self.measured = measured_wheels.map(finite);
+    }
+
     /// One step from a body command. `measured_wheels` are wheel speeds in their own senses and
     /// `measured_wz` the turn rate the angular PID closes on.
     pub fn step_body(

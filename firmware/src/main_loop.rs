@@ -99,6 +99,9 @@ pub struct Firmware {
     pending_count_reset: Option<[i64; 2]>,
     /// Set by a gains or calibration message: echo what was applied on the next tick.
     pending_echo: Option<Message>,
+    /// The speed loop did not run last tick (PWM override or safety stop): it restarts from the
+    /// measured speeds when it runs again.
+    loop_paused: bool,
 }
 
 impl Firmware {
@@ -117,6 +120,7 @@ impl Firmware {
             count_offset: [0; 2],
             pending_count_reset: None,
             pending_echo: None,
+            loop_paused: true,
         }
     }
 
@@ -257,7 +261,13 @@ impl Firmware {
         if !cmd_fresh {
             flags |= FLAG_CMD_TIMEOUT;
         }
-        let (cmd, state) = if !synced || !cmd_fresh || dt_s <= 0.0 || dt_s > 0.5 {
+        let stopped = !synced || !cmd_fresh || dt_s <= 0.0 || dt_s > 0.5;
+        let loop_runs = !stopped && !matches!(self.command, Command::Pwm(_));
+        if loop_runs && core::mem::take(&mut self.loop_paused) {
+            self.controller.restart([vx, measured_wz], wheels);
+        }
+        self.loop_paused |= !loop_runs;
+        let (cmd, state) = if stopped {
             // Safety stop (or no usable time step yet): immediate, not through the
             // deceleration limit.
             self.controller.stop();
@@ -656,6 +666,64 @@ mod tests {
             hw.pwm.iter().all(|p| p.is_finite() && p.abs() > 0.05),
             "{:?}",
             hw.pwm
+        );
+    }
+
+    fn pwm(duty: f32) -> Message {
+        Message::MotorPwmCmd(MotorPwm {
+            utime: 0,
+            pwm: [duty, duty, 0.0],
+        })
+    }
+
+    /// Metres the robot's wheels roll while `cmd` is sent for `ticks` ticks of 5 ms.
+    fn rolled_m(hw: &mut IdealBoard, fw: &mut Firmware, cmd: &Message, ticks: usize) -> f32 {
+        let kin = fw.config().kinematics;
+        let before = hw.counts;
+        hw.run(fw, cmd, ticks);
+        let ticks_rolled = (hw.counts[0] - before[0])
+            .abs()
+            .max((hw.counts[1] - before[1]).abs());
+        ticks_rolled as f32 * kin.rad_per_tick() * kin.wheel_radius_m
+    }
+
+    #[test]
+    fn a_stop_after_a_raw_pwm_stop_does_not_lurch() {
+        let mut fw = Firmware::new(config());
+        let mut hw = IdealBoard::new(0, [0.0; 2]);
+        assert!(rolled_m(&mut hw, &mut fw, &vel(0.4, 0.0), 200) > 0.2);
+        // The e-stop: zero duty, then the robot at rest.
+        rolled_m(&mut hw, &mut fw, &pwm(0.0), 100);
+        let lurch = rolled_m(&mut hw, &mut fw, &vel(0.0, 0.0), 200);
+        assert!(lurch < 0.005, "rolled {lurch} m after the release");
+        assert_eq!(hw.pwm, [0.0; 2]);
+    }
+
+    #[test]
+    fn a_command_after_a_watchdog_stop_starts_from_the_measured_speed() {
+        let mut fw = Firmware::new(config());
+        let mut hw = IdealBoard::new(0, [0.0; 2]);
+        rolled_m(&mut hw, &mut fw, &vel(0.4, 0.3), 200);
+        // No command for 0.5 s: the watchdog stops the motors and the robot comes to rest.
+        rolled_m(&mut hw, &mut fw, &Message::Timesync { utime: 0 }, 100);
+        let lurch = rolled_m(&mut hw, &mut fw, &vel(0.0, 0.0), 200);
+        assert!(lurch < 0.005, "rolled {lurch} m after the watchdog stop");
+    }
+
+    #[test]
+    fn the_speed_loop_restarts_from_the_wheels_after_a_raw_pwm_command() {
+        let mut fw = Firmware::new(config());
+        let mut hw = IdealBoard::new(0, [0.0; 2]);
+        rolled_m(&mut hw, &mut fw, &vel(0.4, 0.0), 200);
+        rolled_m(&mut hw, &mut fw, &pwm(0.0), 100);
+        // Driving again ramps up from rest at the acceleration limit, as from a standing start.
+        let mut fresh = Firmware::new(config());
+        let mut fresh_hw = IdealBoard::new(0, [0.0; 2]);
+        let after = rolled_m(&mut hw, &mut fw, &vel(0.3, 0.0), 40);
+        let from_rest = rolled_m(&mut fresh_hw, &mut fresh, &vel(0.3, 0.0), 40);
+        assert!(
+            (after - from_rest).abs() < 0.003,
+            "{after} vs {from_rest} m"
         );
     }
 
