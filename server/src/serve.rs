@@ -8,7 +8,7 @@ use crate::runtime::link::Link;
 use crate::runtime::serial_link::SerialLink;
 use crate::runtime::sim_link::SimLink;
 use crate::runtime::Runtime;
-use anyhow::{ensure, Context, Result};
+use anyhow::{bail, ensure, Context, Result};
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -103,17 +103,38 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         }
         out.flush()?;
     }
+    until_stopped(listener, state, stop_signal()).await?;
+    Ok(true)
+}
+
+/// Serves `state` on `listener` until `stop` resolves or the robot loop fails; a failure is
+/// the error, after the motors were stopped and the connections closed.
+async fn until_stopped(
+    listener: tokio::net::TcpListener,
+    state: Arc<AppState>,
+    stop: impl std::future::Future<Output = ()> + Send + 'static,
+) -> Result<()> {
     let shutdown_state = Arc::clone(&state);
+    let (failure_tx, failure_rx) = tokio::sync::oneshot::channel();
     axum::serve(listener, api::router(Arc::clone(&state)))
         .with_graceful_shutdown(async move {
-            stop_signal().await;
+            tokio::select! {
+                () = stop => {}
+                // A server whose robot loop is gone would answer as if all were well.
+                why = shutdown_state.runtime.failed() => {
+                    let _ = failure_tx.send(why);
+                }
+            }
             // Motors first, then the connections.
             shutdown_state.runtime.shutdown().await;
         })
         .await
         .context("the server failed")?;
     state.runtime.shutdown().await;
-    Ok(true)
+    if let Ok(why) = failure_rx.await {
+        bail!("{why}");
+    }
+    Ok(())
 }
 
 async fn stop_signal() {
@@ -135,5 +156,71 @@ async fn stop_signal() {
     #[cfg(not(unix))]
     {
         let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::test_link;
+    use std::sync::atomic::Ordering;
+    use std::time::Duration;
+
+    fn app_state(runtime: Runtime) -> Arc<AppState> {
+        Arc::new(AppState {
+            runtime,
+            token: None,
+            web_dir: None,
+            config: Mutex::new(RobotConfig::default()),
+            config_path: None,
+        })
+    }
+
+    async fn loopback() -> tokio::net::TcpListener {
+        tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("a loopback port")
+    }
+
+    #[tokio::test]
+    async fn the_server_ends_with_an_error_when_the_robot_loop_fails() {
+        let test_link::Harness {
+            runtime,
+            panic_armed,
+            events: _link_open,
+            ..
+        } = test_link::start();
+        let listener = loopback().await;
+        let addr = listener.local_addr().expect("its address");
+        let server = tokio::spawn(until_stopped(
+            listener,
+            app_state(runtime),
+            std::future::pending(),
+        ));
+        assert!(tokio::net::TcpStream::connect(addr).await.is_ok());
+        panic_armed.store(true, Ordering::SeqCst);
+        let ended = tokio::time::timeout(Duration::from_secs(10), server)
+            .await
+            .expect("the server stops when its robot loop fails")
+            .expect("the server task ran");
+        let why = ended.expect_err("a failed loop is an error").to_string();
+        assert!(why.contains("panicked"), "{why}");
+        assert!(
+            tokio::net::TcpStream::connect(addr).await.is_err(),
+            "still listening"
+        );
+    }
+
+    #[tokio::test]
+    async fn the_server_stops_cleanly_when_asked() {
+        let harness = test_link::start();
+        let state = app_state(harness.runtime);
+        let ended = tokio::time::timeout(
+            Duration::from_secs(10),
+            until_stopped(loopback().await, state, async {}),
+        )
+        .await
+        .expect("the server stops when asked");
+        assert!(ended.is_ok(), "{ended:?}");
     }
 }

@@ -8,6 +8,8 @@ pub mod serial_link;
 pub mod sim_link;
 pub mod slam_worker;
 pub mod state;
+#[cfg(test)]
+pub mod test_link;
 
 use link::{Link, LinkEvent};
 use mbot_firmware::control::{ControllerConfig, PidGains};
@@ -266,7 +268,27 @@ pub struct Runtime {
     pub streams: Streams,
     /// The gains in force.
     pub pid: watch::Receiver<PidSettings>,
+    /// Why the robot loop failed, once it has.
+    failure: watch::Receiver<Option<String>>,
     thread: std::sync::Mutex<Option<JoinHandle<()>>>,
+}
+
+/// How the robot loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum LoopEnd {
+    /// It was asked to.
+    Shutdown,
+    /// The link's events ended: nothing tells the loop where the robot is any more.
+    LinkClosed,
+}
+
+/// A panic's message, as far as it has one.
+fn panic_text(panic: &(dyn std::any::Any + Send)) -> String {
+    panic
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| panic.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
 }
 
 impl Runtime {
@@ -347,18 +369,47 @@ impl Runtime {
             map_measures: None,
             rate_mark: (Instant::now(), 0, 0.0),
             last_status: Instant::now(),
+            failure: None,
         };
         robot.slam_mode = robot.config.slam_mode;
         robot.slam_status.mode = robot.slam_mode.name().into();
+        let (failure_tx, failure_rx) = watch::channel(None);
         let thread = std::thread::Builder::new()
             .name("robot".into())
-            .spawn(move || robot.run(events, req_rx, slam_rx))?;
+            .spawn(move || {
+                let ended = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    robot.run(events, req_rx, slam_rx)
+                }));
+                let failure = match ended {
+                    Ok(LoopEnd::Shutdown) => return,
+                    Ok(LoopEnd::LinkClosed) => "the link to the robot closed".to_string(),
+                    Err(panic) => format!("the robot loop panicked: {}", panic_text(&*panic)),
+                };
+                robot.fail(&failure);
+                let _ = failure_tx.send(Some(failure));
+            })?;
         Ok(Runtime {
             requests: req_tx,
             streams,
             pid: pid_rx,
+            failure: failure_rx,
             thread: std::sync::Mutex::new(Some(thread)),
         })
+    }
+
+    /// Waits until the robot loop fails, and says why; never returns while it runs or after
+    /// a shutdown.
+    pub async fn failed(&self) -> String {
+        let mut failure = self.failure.clone();
+        loop {
+            if let Some(why) = failure.borrow_and_update().clone() {
+                return why;
+            }
+            if failure.changed().await.is_err() {
+                // Ended without failing: a shutdown.
+                std::future::pending::<()>().await;
+            }
+        }
     }
 
     /// Sends a request and waits for its answer.
@@ -438,6 +489,8 @@ struct RobotLoop {
     map_measures: Option<((u64, u64), MapMeasures)>,
     rate_mark: (Instant, u64, f64),
     last_status: Instant,
+    /// Why the loop failed, once it has.
+    failure: Option<String>,
 }
 
 /// Telemetry samples kept for clients that read the stream less often than the loop writes it:
@@ -459,7 +512,7 @@ impl RobotLoop {
         events: Receiver<LinkEvent>,
         requests: Receiver<Request>,
         slam_results: Receiver<SlamResult>,
-    ) {
+    ) -> LoopEnd {
         loop {
             let (mut handled, mut last) = (false, false);
             while let Ok(request) = requests.try_recv() {
@@ -477,7 +530,7 @@ impl RobotLoop {
                 }
             }
             if last {
-                return;
+                return LoopEnd::Shutdown;
             }
             let now = self.link.now_us();
             if self
@@ -499,10 +552,7 @@ impl RobotLoop {
                     }
                 }
                 Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => {
-                    self.publish_status(true);
-                    return;
-                }
+                Err(RecvTimeoutError::Disconnected) => return LoopEnd::LinkClosed,
             }
             let pace = self.pace_until_us();
             while let Ok(result) = slam_results.try_recv() {
@@ -734,6 +784,27 @@ impl RobotLoop {
             }
         }
         false
+    }
+
+    /// After the loop failed: the motors stopped and the failure in the status, as far as the
+    /// loop's state still allows.
+    fn fail(&mut self, why: &str) {
+        eprintln!("botlab: {why}; stopping the motors");
+        let stopped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            self.stop_motors();
+        }));
+        if stopped.is_err() {
+            eprintln!("botlab: the stop could not be sent");
+        }
+        self.failure = Some(why.to_string());
+        let published = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            self.publish_status(true);
+        }));
+        if published.is_err() {
+            let mut status = self.publishers.status.borrow().clone();
+            status.failure = self.failure.clone();
+            self.publishers.status.send_replace(status);
+        }
     }
 
     fn stop_motors(&mut self) {
@@ -1101,6 +1172,7 @@ impl RobotLoop {
             control_hz,
             contacts: self.link.contacts(),
             truth_distance_m: self.link.truth_distance_m(),
+            failure: self.failure.clone(),
         };
         self.publishers.status.send_replace(status);
     }
@@ -1131,4 +1203,63 @@ fn wall_us() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_micros() as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_link::start;
+    use super::*;
+    use std::sync::atomic::Ordering;
+
+    fn is_motor_stop(msg: &Message) -> bool {
+        matches!(msg, Message::MotorPwmCmd(MotorPwm { pwm, .. }) if *pwm == [0.0; 3])
+    }
+
+    #[tokio::test]
+    async fn a_panicking_loop_stops_the_motors_and_reports_why() {
+        let h = start();
+        h.runtime
+            .request(Request::CancelGoal)
+            .await
+            .expect("the loop answers while it runs");
+        let stops_before = h
+            .sent_messages()
+            .iter()
+            .filter(|m| is_motor_stop(m))
+            .count();
+        h.panic_armed.store(true, Ordering::SeqCst);
+        let why = h.failure().await;
+        assert!(
+            why.contains("panicked") && why.contains("a bug in the loop"),
+            "{why}"
+        );
+        let stops_after = h
+            .sent_messages()
+            .iter()
+            .filter(|m| is_motor_stop(m))
+            .count();
+        assert!(stops_after > stops_before, "no stop sent after the failure");
+        let status = h.runtime.streams.status.borrow().clone();
+        assert_eq!(status.failure.as_deref(), Some(why.as_str()));
+        let refused = h.runtime.request(Request::CancelGoal).await;
+        assert!(refused.is_err(), "a failed loop answered a request");
+    }
+
+    #[tokio::test]
+    async fn a_closed_link_is_a_failure_not_a_shutdown() {
+        let mut h = start();
+        drop(h.events.take());
+        let why = h.failure().await;
+        assert!(why.contains("link"), "{why}");
+        assert!(h.sent_messages().iter().any(is_motor_stop));
+        assert!(h.runtime.streams.status.borrow().failure.is_some());
+    }
+
+    #[tokio::test]
+    async fn a_shutdown_is_not_a_failure() {
+        let h = start();
+        h.runtime.shutdown().await;
+        let waited = tokio::time::timeout(Duration::from_millis(300), h.runtime.failed()).await;
+        assert!(waited.is_err(), "a shutdown was reported as a failure");
+    }
 }

@@ -182,6 +182,9 @@ pub struct Status {
     pub contacts: Option<u64>,
     /// How far the simulated robot really drove, m.
     pub truth_distance_m: Option<f64>,
+    /// Why the robot loop failed, once it has: the motors were stopped, the loop is gone and
+    /// the server is shutting down.
+    pub failure: Option<String>,
 }
 
 /// Exploration's part of the status.
