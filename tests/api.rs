@@ -370,6 +370,27 @@ async fn gains_outside_the_bounds_are_refused_and_the_gains_stay() {
     let r = server.put("/api/pid", &slow.to_string()).await;
     assert_eq!(r.status, 400, "a negative speed limit: {}", r.text());
     r.error_code();
+    for (path, value) in [
+        ("motion.pure_pursuit.forward_gain_per_s", json!(-1e308)),
+        ("motion.pid.heading_pid.kp", json!(1e308)),
+        ("motion.pure_pursuit.lookahead_m", json!(0.0)),
+        ("firmware.accel_mps2", json!(1e9)),
+    ] {
+        let mut gains = before.clone();
+        let mut field = &mut gains;
+        for key in path.split('.') {
+            field = &mut field[key];
+        }
+        *field = value;
+        let r = server.put("/api/pid", &gains.to_string()).await;
+        assert_eq!(r.status, 400, "{path}: {}", r.text());
+        assert_eq!(r.error_code(), "invalid_gains");
+        let message = r.json()["error"]["message"]
+            .as_str()
+            .unwrap_or("")
+            .to_string();
+        assert!(message.starts_with(path), "{path}: {message}");
+    }
     let mut unknown = before.clone();
     unknown["firmware"]["wheel"]["kq"] = json!(1.0);
     let r = server.put("/api/pid", &unknown.to_string()).await;
@@ -813,6 +834,52 @@ async fn an_uploaded_map_switches_slam_to_localization_and_garbage_is_refused() 
             s["slam"]["mode"] == "localization-only"
         })
         .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_map_with_microscopic_cells_is_refused_and_slam_carries_on() {
+    let server = Server::start();
+    server.ready().await;
+    // 1e-5 m cells: accepted before, with 580 MB of grid and a SLAM thread that never came back.
+    let r = server
+        .request(
+            "PUT",
+            "/api/map",
+            &[],
+            b"0 0 2 2 0.00001
+0 0
+0 0
+",
+        )
+        .await;
+    assert_eq!(r.status, 400, "{}", r.text());
+    assert_eq!(r.error_code(), "invalid_map");
+    assert_eq!(server.status().await["slam"]["mode"], "full", "unchanged");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_config_value_out_of_range_stops_serve_naming_the_field() {
+    let dir = std::env::temp_dir().join(format!("botlab-api-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("robot.toml");
+    // Once a panic in the robot thread while the API kept answering.
+    std::fs::write(&path, "[runtime]\nteleop_timeout_s = -1\n").expect("write");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_botlab"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--config"])
+        .arg(&path)
+        .output()
+        .expect("botlab runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "serve started: {stderr}");
+    assert!(
+        stderr.contains("robot.toml") && stderr.contains("runtime.teleop_timeout_s = -1"),
+        "{stderr}"
+    );
+    assert!(
+        !String::from_utf8_lossy(&out.stdout).contains("listening"),
+        "it listened"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -1,6 +1,7 @@
 //! Motor calibration: the feed-forward lines `pwm = slope · speed + intercept` per wheel and
 //! direction, fitted by least squares from a duty sweep, with the checks that catch a bad sweep.
 
+use crate::bounds::{check, OutOfRange};
 use crate::protocol::Line;
 use libm::fabsf;
 
@@ -36,6 +37,20 @@ pub struct WheelCalibration {
 }
 
 impl WheelCalibration {
+    /// Uncalibrated (all zero), or plausible lines: slope 1e-6…10 duty per rad/s, intercept
+    /// −0.05…0.5 duty (see [`Line::is_plausible`]).
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        if *self == WheelCalibration::default() {
+            return Ok(());
+        }
+        for (line, name) in [(self.positive, "positive"), (self.negative, "negative")] {
+            check("slope", f64::from(line.slope), 1e-6, 10.0).map_err(|e| e.within(name))?;
+            check("intercept", f64::from(line.intercept), -0.05, 0.5)
+                .map_err(|e| e.within(name))?;
+        }
+        Ok(())
+    }
+
     /// The duty that gives `speed_radps` (0 at rest, so a stopped robot draws no current).
     pub fn duty_for(&self, speed_radps: f32) -> f32 {
         if speed_radps > 0.0 {

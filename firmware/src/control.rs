@@ -1,6 +1,7 @@
 //! The wheel speed loop: acceleration-limited body command → angular-velocity PID → body→wheel
 //! kinematics → per-wheel feed-forward from the calibration plus PID, saturated with anti-windup.
 
+use crate::bounds::{check, OutOfRange};
 use crate::calibration::WheelCalibration;
 use crate::odometry::Kinematics;
 use crate::protocol::{ControlMode, Gains};
@@ -20,11 +21,12 @@ pub struct PidGains {
 }
 
 impl PidGains {
-    /// Finite and non-negative, and below `max` each: what a running loop accepts.
-    pub fn is_sane(&self, max: f32) -> bool {
-        [self.kp, self.ki, self.kd]
-            .iter()
-            .all(|g| g.is_finite() && *g >= 0.0 && *g <= max)
+    /// Each gain finite, non-negative and at most `max`: what a running loop accepts.
+    pub fn validate(&self, max: f32) -> Result<(), OutOfRange> {
+        let max = f64::from(max);
+        check("kp", f64::from(self.kp), 0.0, max)?;
+        check("ki", f64::from(self.ki), 0.0, max)?;
+        check("kd", f64::from(self.kd), 0.0, max)
     }
 }
 
@@ -156,21 +158,27 @@ impl Default for ControllerConfig {
 }
 
 impl ControllerConfig {
-    /// Accepts only what a running motor loop can survive: finite, non-negative gains below
-    /// sane bounds and positive acceleration limits.
-    pub fn is_sane(&self) -> bool {
-        self.angular.is_sane(10.0)
-            && self.wheel.is_sane(10.0)
-            && self.accel_mps2.is_finite()
-            && self.accel_mps2 > 0.0
-            && self.accel_mps2 <= 100.0
-            && self.decel_mps2.is_finite()
-            && self.decel_mps2 > 0.0
-            && self.decel_mps2 <= 100.0
-            && self.angular_correction_max_radps.is_finite()
-            && self.angular_correction_max_radps >= 0.0
-            && self.measured_speed_tau_s.is_finite()
-            && (0.0..=1.0).contains(&self.measured_speed_tau_s)
+    /// Accepts only what a running motor loop can survive: gains 0…10, acceleration limits
+    /// 0.01…100 m/s², a turn correction of at most 20 rad/s and a filter of at most 1 s.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.angular
+            .validate(10.0)
+            .map_err(|e| e.within("angular"))?;
+        self.wheel.validate(10.0).map_err(|e| e.within("wheel"))?;
+        check("accel_mps2", f64::from(self.accel_mps2), 0.01, 100.0)?;
+        check("decel_mps2", f64::from(self.decel_mps2), 0.01, 100.0)?;
+        check(
+            "angular_correction_max_radps",
+            f64::from(self.angular_correction_max_radps),
+            0.0,
+            20.0,
+        )?;
+        check(
+            "measured_speed_tau_s",
+            f64::from(self.measured_speed_tau_s),
+            0.0,
+            1.0,
+        )
     }
 
     /// The tunable part of these settings as the gains topic carries it.
@@ -500,17 +508,17 @@ mod tests {
     #[test]
     fn insane_gains_are_refused() {
         let mut cfg = ControllerConfig::default();
-        assert!(cfg.is_sane());
+        assert!(cfg.validate().is_ok());
         cfg.wheel.kp = f32::NAN;
-        assert!(!cfg.is_sane());
+        assert!(cfg.validate().is_err());
         cfg = ControllerConfig {
             decel_mps2: 0.0,
             ..Default::default()
         };
-        assert!(!cfg.is_sane());
+        assert!(cfg.validate().is_err());
         cfg.decel_mps2 = 1.0;
         cfg.angular.ki = -1.0;
-        assert!(!cfg.is_sane());
+        assert!(cfg.validate().is_err());
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! motor calibration, odometry, the wheel speed loop and the safety watchdogs.
 #![cfg_attr(not(test), no_std)]
 
+pub mod bounds;
 pub mod calibration;
 pub mod control;
 pub mod main_loop;

@@ -1,6 +1,7 @@
 //! The Pico's main loop: commands in, watchdogs, odometry, the wheel speed loop, telemetry out.
 //! The board binary and the simulator both run exactly this, through the [`Hardware`] trait.
 
+use crate::bounds::{check, OutOfRange};
 use crate::calibration::WheelCalibration;
 use crate::control::{ControllerConfig, WheelSpeedController};
 use crate::odometry::{Kinematics, Odometry, OdometryConfig, OdometryInput};
@@ -61,6 +62,40 @@ pub struct FirmwareConfig {
     pub calibration: [WheelCalibration; 2],
     /// Safety timeouts.
     pub watchdog: WatchdogConfig,
+}
+
+impl WatchdogConfig {
+    /// The command watchdog 10 ms…10 s, the timesync watchdog 0.1…60 s.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("cmd_timeout_us", self.cmd_timeout_us as f64, 1e4, 1e7)?;
+        check(
+            "timesync_timeout_us",
+            self.timesync_timeout_us as f64,
+            1e5,
+            6e7,
+        )
+    }
+}
+
+impl FirmwareConfig {
+    /// Every field against its range, named by its path in the config.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.kinematics
+            .validate()
+            .map_err(|e| e.within("kinematics"))?;
+        self.odometry.validate().map_err(|e| e.within("odometry"))?;
+        self.controller
+            .validate()
+            .map_err(|e| e.within("controller"))?;
+        for (wheel, name) in self
+            .calibration
+            .iter()
+            .zip(["calibration[0]", "calibration[1]"])
+        {
+            wheel.validate().map_err(|e| e.within(name))?;
+        }
+        self.watchdog.validate().map_err(|e| e.within("watchdog"))
+    }
 }
 
 /// Telemetry flag: the velocity command timed out.
@@ -159,7 +194,7 @@ impl Firmware {
             Message::Gains(g) => {
                 let candidate = self.config.controller.with_gains(&g);
                 let timeout_ok = (10..=10_000).contains(&g.cmd_timeout_ms);
-                if candidate.is_sane() && timeout_ok {
+                if candidate.validate().is_ok() && timeout_ok {
                     self.config.controller = candidate;
                     self.config.watchdog.cmd_timeout_us = u64::from(g.cmd_timeout_ms) * 1000;
                     self.controller.set_config(candidate);

@@ -1,6 +1,7 @@
 //! Differential-drive kinematics and odometry: encoder ticks to wheel speeds, wheel speeds to
 //! body velocity and back, and dead reckoning with three heading sources.
 
+use crate::bounds::{check, OutOfRange};
 use libm::{cosf, fabsf, sinf};
 
 /// The robot's geometry. Defaults are the MBot Classic's.
@@ -19,6 +20,26 @@ pub struct Kinematics {
     /// Sign that turns each wheel's own rotation into forward motion (left, right). The right
     /// wheel's axis points outward, so its sign is flipped.
     pub wheel_sign: [f32; 2],
+}
+
+impl Kinematics {
+    /// Gear ratio 1…1000, 1…100000 counts per revolution, wheel radius 5 mm…0.5 m, base
+    /// radius 1 cm…1 m, and each wheel sign ±1.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("gear_ratio", f64::from(self.gear_ratio), 1.0, 1000.0)?;
+        check(
+            "encoder_counts_per_rev",
+            f64::from(self.encoder_counts_per_rev),
+            1.0,
+            100_000.0,
+        )?;
+        check("wheel_radius_m", f64::from(self.wheel_radius_m), 0.005, 0.5)?;
+        check("base_radius_m", f64::from(self.base_radius_m), 0.01, 1.0)?;
+        for sign in self.wheel_sign {
+            check("wheel_sign", f64::from(fabsf(sign)), 1.0, 1.0)?;
+        }
+        Ok(())
+    }
 }
 
 impl Default for Kinematics {
@@ -93,6 +114,24 @@ pub struct OdometryConfig {
     /// Both rates are averaged over about this long before they are compared, s: one encoder
     /// count over one 220 Hz tick is already 0.1 rad/s of turn rate.
     pub compare_window_s: f32,
+}
+
+impl OdometryConfig {
+    /// A gyro threshold of at most 10 rad/s and a comparison window of at most 1 s.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check(
+            "gyro_threshold_radps",
+            f64::from(self.gyro_threshold_radps),
+            0.0,
+            10.0,
+        )?;
+        check(
+            "compare_window_s",
+            f64::from(self.compare_window_s),
+            0.0,
+            1.0,
+        )
+    }
 }
 
 impl Default for OdometryConfig {

@@ -27,6 +27,7 @@ pub use pid_follower::{PidFollower, PidFollowerConfig, PidGains};
 pub use pure_pursuit::{PurePursuit, PurePursuitConfig};
 
 use crate::geometry::Pose2;
+use mbot_firmware::bounds::{check, OutOfRange};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_4, FRAC_PI_6};
 use thiserror::Error;
@@ -380,6 +381,63 @@ fn ramp(last: f64, target: f64, max_step: f64) -> f64 {
         return target;
     }
     last + clamp_abs(target - last, max_step)
+}
+
+impl MotionLimits {
+    /// Speed 0.01…1.5 m/s, turn rate 0.01…10 rad/s, accelerations 0.01…20 m/s² and
+    /// 0.01…100 rad/s²: what an MBot can do.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("max_speed_mps", self.max_speed_mps, 0.01, 1.5)?;
+        check("max_turn_rate_radps", self.max_turn_rate_radps, 0.01, 10.0)?;
+        check("max_accel_mps2", self.max_accel_mps2, 0.01, 20.0)?;
+        check(
+            "max_angular_accel_radps2",
+            self.max_angular_accel_radps2,
+            0.01,
+            100.0,
+        )?;
+        check("stop_decel_mps2", self.stop_decel_mps2, 0.01, 20.0)?;
+        check("turn_decel_radps2", self.turn_decel_radps2, 0.01, 100.0)
+    }
+}
+
+impl ApproachConfig {
+    /// Tolerances 1 mm…1 m and 0.001…π rad, corner settings 0…π rad and 0…1 m, and a turn in
+    /// place that ends (`exit`) at or below where it starts (`enter`), both 0…π.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        use std::f64::consts::PI;
+        check("goal_tolerance_m", self.goal_tolerance_m, 0.001, 1.0)?;
+        check(
+            "heading_tolerance_rad",
+            self.heading_tolerance_rad,
+            0.001,
+            PI,
+        )?;
+        check("corner_angle_rad", self.corner_angle_rad, 0.0, PI)?;
+        check("corner_tolerance_m", self.corner_tolerance_m, 0.0, 1.0)?;
+        check(
+            "turn_in_place_enter_rad",
+            self.turn_in_place_enter_rad,
+            0.0,
+            PI,
+        )?;
+        check(
+            "turn_in_place_exit_rad",
+            self.turn_in_place_exit_rad,
+            0.0,
+            self.turn_in_place_enter_rad,
+        )
+    }
+}
+
+impl MotionControllerConfig {
+    /// Both followers' settings, each field against its range.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.pure_pursuit
+            .validate()
+            .map_err(|e| e.within("pure_pursuit"))?;
+        self.pid.validate().map_err(|e| e.within("pid"))
+    }
 }
 
 #[cfg(test)]

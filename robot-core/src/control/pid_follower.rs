@@ -13,6 +13,7 @@ use super::{
     Smoother,
 };
 use crate::geometry::{wrap_angle, Pose2};
+use mbot_firmware::bounds::{check, OutOfRange};
 use serde::{Deserialize, Serialize};
 
 /// Gains of one PID loop; units follow the loop's error and output.
@@ -301,6 +302,40 @@ impl Pid {
         }
         self.previous_error = Some(error);
         self.gains.kp * error + self.gains.ki * self.integral + self.gains.kd * self.derivative
+    }
+}
+
+impl PidGains {
+    /// Gains 0…100, an integral limit 0…100 and a derivative filter 0…10 s: beyond them the
+    /// output only saturates or oscillates.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("kp", self.kp, 0.0, 100.0)?;
+        check("ki", self.ki, 0.0, 100.0)?;
+        check("kd", self.kd, 0.0, 100.0)?;
+        check("integral_limit", self.integral_limit, 0.0, 100.0)?;
+        check("derivative_filter_s", self.derivative_filter_s, 0.0, 10.0)
+    }
+}
+
+impl PidFollowerConfig {
+    /// Both PIDs, a waypoint tolerance 1 mm…1 m, a simplification tolerance 0…1 m, and the
+    /// limits and approach in their ranges.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.distance_pid
+            .validate()
+            .map_err(|e| e.within("distance_pid"))?;
+        self.heading_pid
+            .validate()
+            .map_err(|e| e.within("heading_pid"))?;
+        check(
+            "waypoint_tolerance_m",
+            self.waypoint_tolerance_m,
+            0.001,
+            1.0,
+        )?;
+        check("simplify_tolerance_m", self.simplify_tolerance_m, 0.0, 1.0)?;
+        self.limits.validate().map_err(|e| e.within("limits"))?;
+        self.approach.validate().map_err(|e| e.within("approach"))
     }
 }
 

@@ -14,6 +14,7 @@ use super::{
     Smoother,
 };
 use crate::geometry::{wrap_angle, Pose2};
+use mbot_firmware::bounds::{check, OutOfRange};
 use serde::{Deserialize, Serialize};
 
 /// Parameters of [`PurePursuit`].
@@ -204,6 +205,18 @@ impl PurePursuit {
             vx_mps: 0.0,
             wz_radps,
         })
+    }
+}
+
+impl PurePursuitConfig {
+    /// Lookahead 0.01…5 m, forward gain 0.01…20 /s, turn gain 0.01…50 /s, and the limits and
+    /// approach in their ranges.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("lookahead_m", self.lookahead_m, 0.01, 5.0)?;
+        check("forward_gain_per_s", self.forward_gain_per_s, 0.01, 20.0)?;
+        check("turn_gain_per_s", self.turn_gain_per_s, 0.01, 50.0)?;
+        self.limits.validate().map_err(|e| e.within("limits"))?;
+        self.approach.validate().map_err(|e| e.within("approach"))
     }
 }
 

@@ -6,6 +6,7 @@
 use super::frontiers::{find_frontiers, Frontier, FrontierConfig};
 use crate::geometry::{Point2, Pose2};
 use crate::grid::OccupancyGrid;
+use mbot_firmware::bounds::{check, OutOfRange};
 use serde::{Deserialize, Serialize};
 
 /// The states, with the LCM `exploration_status_t` codes. Serialised by [`Self::name`].
@@ -398,6 +399,23 @@ impl Explorer {
             }
             None => self.go_home(now_s, "no reachable frontier left"),
         }
+    }
+}
+
+impl ExplorerConfig {
+    /// Times 0…60 s (initialising) and 1…600 s (progress), distances 0.01…1 m (home), 0.01…5 m
+    /// (progress), 0…5 m (blacklist, same frontier), 1…100 attempts home.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.frontiers
+            .validate()
+            .map_err(|e| e.within("frontiers"))?;
+        check("initializing_s", self.initializing_s, 0.0, 60.0)?;
+        check("home_tolerance_m", self.home_tolerance_m, 0.01, 1.0)?;
+        check("progress_timeout_s", self.progress_timeout_s, 1.0, 600.0)?;
+        check("progress_min_m", self.progress_min_m, 0.01, 5.0)?;
+        check("blacklist_radius_m", self.blacklist_radius_m, 0.0, 5.0)?;
+        check("same_frontier_m", self.same_frontier_m, 0.0, 5.0)?;
+        check("home_attempts", f64::from(self.home_attempts), 1.0, 100.0)
     }
 }
 

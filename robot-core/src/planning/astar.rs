@@ -6,6 +6,7 @@ use super::distance::{DistanceTransform, ObstacleDistanceGrid};
 use super::search::{self, CostGrid, Query, Scratch, FORBIDDEN};
 use crate::geometry::Point2;
 use crate::grid::{Cell, OccupancyGrid, LOG_ODDS_UNKNOWN};
+use mbot_firmware::bounds::{check, OutOfRange};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -71,25 +72,27 @@ impl Default for PlannerConfig {
 /// A configuration the planner cannot work with.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[error("planner config: {0}")]
-pub struct PlannerConfigError(&'static str);
+pub struct PlannerConfigError(#[from] OutOfRange);
 
 impl PlannerConfig {
-    fn validate(&self) -> Result<(), PlannerConfigError> {
-        let non_negative = |v: f64| v.is_finite() && v >= 0.0;
-        if !non_negative(self.robot_radius_m) {
-            return Err(PlannerConfigError(
-                "robot_radius_m must be a finite number ≥ 0",
-            ));
-        }
-        if !non_negative(self.min_clearance_m) || self.min_clearance_m < self.robot_radius_m {
-            return Err(PlannerConfigError(
-                "min_clearance_m must be finite and ≥ robot_radius_m",
-            ));
-        }
-        if !non_negative(self.max_penalty_distance_m) || self.max_penalty_distance_m <= 0.0 {
-            return Err(PlannerConfigError(
-                "max_penalty_distance_m must be a finite number > 0",
-            ));
+    /// A robot radius 0…1 m, a clearance from that radius to 2 m, a penalty distance
+    /// 0.01…10 m and, if bounded, 1…10⁹ expansions.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("robot_radius_m", self.robot_radius_m, 0.0, 1.0)?;
+        check(
+            "min_clearance_m",
+            self.min_clearance_m,
+            self.robot_radius_m,
+            2.0,
+        )?;
+        check(
+            "max_penalty_distance_m",
+            self.max_penalty_distance_m,
+            0.01,
+            10.0,
+        )?;
+        if let Some(n) = self.max_expansions {
+            check("max_expansions", n as f64, 1.0, 1e9)?;
         }
         Ok(())
     }

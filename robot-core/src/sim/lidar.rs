@@ -4,6 +4,7 @@
 use super::world::World;
 use crate::geometry::Pose2;
 use crate::scan::{Beam, LidarScan};
+use mbot_firmware::bounds::{check, OutOfRange};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
@@ -111,5 +112,23 @@ impl Lidar {
             }
         }
         done
+    }
+}
+
+impl LidarConfig {
+    /// 1…50 rotations per second of 8…8192 beams, range noise 0…1 m, ranges 0…100 m with the
+    /// minimum below the maximum, dropout 0…1.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("rate_hz", self.rate_hz, 1.0, 50.0)?;
+        check(
+            "beams_per_rotation",
+            f64::from(self.beams_per_rotation),
+            8.0,
+            8192.0,
+        )?;
+        check("range_noise_m", self.range_noise_m, 0.0, 1.0)?;
+        check("max_range_m", self.max_range_m, 0.1, 100.0)?;
+        check("min_range_m", self.min_range_m, 0.0, self.max_range_m)?;
+        check("dropout", self.dropout, 0.0, 1.0)
     }
 }

@@ -16,6 +16,7 @@ pub use world::{Segment, World, WorldError, WorldFile};
 
 use crate::geometry::{wrap_angle, Pose2};
 use crate::scan::LidarScan;
+use mbot_firmware::bounds::{check, OutOfRange};
 use mbot_firmware::calibration::WheelCalibration;
 use mbot_firmware::odometry::Kinematics;
 use mbot_firmware::protocol::{Analog, Imu, Line, Message};
@@ -339,6 +340,26 @@ impl Simulator {
         let imu = self.config.imu;
         let noise = imu.gyro_noise_radps * self.rng.sample::<f64, _>(StandardNormal);
         self.imu_yaw_rad += turned + (imu.yaw_bias_fraction * imu.gyro_bias_radps + noise) * dt_s;
+    }
+}
+
+impl SimConfig {
+    /// 10…2000 ticks per second in 1…100 substeps, a robot radius 0.01…1 m, and the body,
+    /// motors, floor, IMU and lidar in their ranges.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("tick_hz", self.tick_hz, 10.0, 2000.0)?;
+        check("substeps", f64::from(self.substeps), 1.0, 100.0)?;
+        self.body.validate().map_err(|e| e.within("body"))?;
+        check("robot_radius_m", self.robot_radius_m, 0.01, 1.0)?;
+        for (motor, name) in self.motors.iter().zip(["motors[0]", "motors[1]"]) {
+            motor.validate().map_err(|e| e.within(name))?;
+        }
+        self.floor.validate().map_err(|e| e.within("floor"))?;
+        self.imu.validate().map_err(|e| e.within("imu"))?;
+        if let Some(lidar) = &self.lidar {
+            lidar.validate().map_err(|e| e.within("lidar"))?;
+        }
+        Ok(())
     }
 }
 

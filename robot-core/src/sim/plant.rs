@@ -1,6 +1,7 @@
 //! The simulated robot's body: DC motors with a deadband, a time constant and a slightly bent
 //! duty→speed curve that differs per wheel; wheel slip on the floor; a noisy, biased gyro.
 
+use mbot_firmware::bounds::{check, OutOfRange};
 use serde::{Deserialize, Serialize};
 
 /// One DC motor with its gearbox, seen from the wheel.
@@ -131,6 +132,39 @@ impl Default for ImuParams {
             gyro_noise_radps: 0.01,
             yaw_bias_fraction: 0.5,
         }
+    }
+}
+
+impl MotorParams {
+    /// Slopes 1e-4…1 duty per rad/s, dead bands 0…0.9 duty, a time constant 1 ms…10 s, and
+    /// curvature and load noise 0…1.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("m_pos", self.m_pos, 1e-4, 1.0)?;
+        check("b_pos", self.b_pos, 0.0, 0.9)?;
+        check("m_neg", self.m_neg, 1e-4, 1.0)?;
+        check("b_neg", self.b_neg, 0.0, 0.9)?;
+        check("time_constant_s", self.time_constant_s, 0.001, 10.0)?;
+        check("curvature", self.curvature, 0.0, 1.0)?;
+        check("load_noise", self.load_noise, 0.0, 1.0)
+    }
+}
+
+impl Floor {
+    /// Slips 0…0.9 (a floor that takes all of the wheels' travel is no floor) and their noise
+    /// 0…1.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("forward_slip", self.forward_slip, 0.0, 0.9)?;
+        check("turn_slip", self.turn_slip, 0.0, 0.9)?;
+        check("slip_noise", self.slip_noise, 0.0, 1.0)
+    }
+}
+
+impl ImuParams {
+    /// A gyro bias of ±1 rad/s, noise 0…1 rad/s, a yaw bias share 0…1.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("gyro_bias_radps", self.gyro_bias_radps, -1.0, 1.0)?;
+        check("gyro_noise_radps", self.gyro_noise_radps, 0.0, 1.0)?;
+        check("yaw_bias_fraction", self.yaw_bias_fraction, 0.0, 1.0)
     }
 }
 

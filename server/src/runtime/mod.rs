@@ -12,6 +12,7 @@ pub mod state;
 pub mod test_link;
 
 use link::{Link, LinkEvent};
+use mbot_firmware::bounds::{check, OutOfRange};
 use mbot_firmware::control::{ControllerConfig, PidGains};
 use mbot_firmware::protocol::{ControlMode, Gains, Message, MotorPwm, Twist2D};
 use navigation::{Goal, NavConfig, Navigator};
@@ -194,41 +195,78 @@ impl FirmwareGains {
         self.controller().to_gains(self.cmd_timeout_ms)
     }
 
-    /// The bounds the firmware itself enforces, checked before sending.
-    pub fn validate(&self) -> Result<(), String> {
-        let c = self.controller();
-        if !c.is_sane() {
-            return Err("gains must be finite, 0…10, and the acceleration limits 0…100 m/s² (exclusive of 0)".into());
-        }
-        if !(10..=10_000).contains(&self.cmd_timeout_ms) {
-            return Err("cmd_timeout_ms must be 10…10000".into());
-        }
+    /// The bounds the firmware itself enforces, checked before sending: gains 0…10,
+    /// acceleration limits 0.01…100 m/s², a command watchdog of 10…10000 ms.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.controller().validate()?;
+        check(
+            "cmd_timeout_ms",
+            f64::from(self.cmd_timeout_ms),
+            10.0,
+            10_000.0,
+        )
+    }
+}
+
+impl PidSettings {
+    /// Every field against its range, named by its path in the API's JSON.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.firmware.validate().map_err(|e| e.within("firmware"))?;
+        self.motion.validate().map_err(|e| e.within("motion"))
+    }
+}
+
+impl RuntimeConfig {
+    /// Every field against its range (SLAM's by its own rules), named by its path in the
+    /// configuration file's `[runtime]` section.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check("map_size_m", self.map_size_m, 1.0, 200.0)?;
+        check(
+            "map_resolution_m",
+            self.map_resolution_m,
+            robot_core::grid::MIN_RESOLUTION_M,
+            robot_core::grid::MAX_RESOLUTION_M,
+        )?;
+        check("control_period_s", self.control_period_s, 0.005, 0.2)?;
+        check("teleop_timeout_s", self.teleop_timeout_s, 0.05, 5.0)?;
+        check("teleop_max_speed_mps", self.teleop_max_speed_mps, 0.01, 1.5)?;
+        check(
+            "teleop_max_turn_radps",
+            self.teleop_max_turn_radps,
+            0.1,
+            10.0,
+        )?;
+        check("frontier_period_s", self.frontier_period_s, 0.05, 60.0)?;
+        self.navigation
+            .validate()
+            .map_err(|e| e.within("navigation"))?;
+        self.exploration
+            .validate()
+            .map_err(|e| e.within("exploration"))?;
+        self.slam.validate()?;
         Ok(())
     }
 }
 
-/// Bounds on the follower's limits: what the MBot can do.
-pub fn validate_motion(m: &MotionControllerConfig) -> Result<(), String> {
-    for (name, limits) in [
-        ("pure_pursuit", &m.pure_pursuit.limits),
-        ("pid", &m.pid.limits),
-    ] {
-        let ok = |v: f64, hi: f64| v.is_finite() && v > 0.0 && v <= hi;
-        if !(ok(limits.max_speed_mps, 1.5)
-            && ok(limits.max_turn_rate_radps, 10.0)
-            && ok(limits.max_accel_mps2, 20.0)
-            && ok(limits.max_angular_accel_radps2, 100.0)
-            && ok(limits.stop_decel_mps2, 20.0)
-            && ok(limits.turn_decel_radps2, 100.0))
-        {
-            return Err(format!("motion.{name}.limits: every limit must be positive and finite, speed ≤ 1.5 m/s, turn rate ≤ 10 rad/s"));
+/// A configuration the runtime cannot run with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A value outside its documented range.
+    #[error("{0}")]
+    OutOfRange(#[from] OutOfRange),
+    /// SLAM's own checks.
+    #[error("slam: {0}")]
+    Slam(#[from] robot_core::slam::SlamConfigError),
+}
+
+impl ConfigError {
+    /// The same error for the field inside `section`.
+    pub fn within(self, section: &'static str) -> Self {
+        match self {
+            ConfigError::OutOfRange(e) => ConfigError::OutOfRange(e.within(section)),
+            ConfigError::Slam(e) => ConfigError::Slam(e),
         }
     }
-    let pp = &m.pure_pursuit;
-    if !(pp.lookahead_m.is_finite() && pp.lookahead_m > 0.0 && pp.lookahead_m <= 5.0) {
-        return Err("motion.pure_pursuit.lookahead_m must be in (0, 5] m".into());
-    }
-    Ok(())
 }
 
 type Reply<T> = oneshot::Sender<Result<T, RuntimeError>>;
@@ -716,11 +754,9 @@ impl RobotLoop {
                         "the stock firmware has no gain topics (its loop is open): only the path follower's settings can change",
                     ))
                 } else {
-                    settings
-                        .firmware
-                        .validate()
-                        .and_then(|()| validate_motion(&settings.motion))
-                        .map_err(|m| RuntimeError::new(ErrorKind::BadRequest, "invalid_gains", m))
+                    settings.validate().map_err(|e| {
+                        RuntimeError::new(ErrorKind::BadRequest, "invalid_gains", e.to_string())
+                    })
                 };
                 let result = result.map(|()| {
                     self.link

@@ -2,6 +2,7 @@
 //! the map changes under the path; ends reached, failed, blocked or cancelled.
 
 use super::state::{MapSnapshot, NavStatus, PoseDto};
+use mbot_firmware::bounds::{check, OutOfRange};
 use robot_core::control::{BodyCommand, FollowStatus, MotionController, MotionControllerConfig};
 use robot_core::geometry::{distance_to_segment, Point2, Pose2};
 use robot_core::planning::{PlanError, Planner, PlannerConfig};
@@ -17,6 +18,23 @@ pub struct NavConfig {
     pub motion: MotionControllerConfig,
     /// The distance grid is rebuilt from the SLAM map at most this often, s.
     pub planner_refresh_s: f64,
+    /// A goal fails when the path left has not shrunk by `progress_min_m` for this long
+    /// (robot time), s: a follower that oscillates or spins must not drive for ever.
+    pub progress_timeout_s: f64,
+    /// The progress that counts, m.
+    pub progress_min_m: f64,
+}
+
+impl NavConfig {
+    /// The planner and follower in their ranges, a refresh period 0.05…60 s, a progress
+    /// timeout 1…600 s and a progress step 0.01…1 m.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.planner.validate().map_err(|e| e.within("planner"))?;
+        self.motion.validate().map_err(|e| e.within("motion"))?;
+        check("planner_refresh_s", self.planner_refresh_s, 0.05, 60.0)?;
+        check("progress_timeout_s", self.progress_timeout_s, 1.0, 600.0)?;
+        check("progress_min_m", self.progress_min_m, 0.01, 1.0)
+    }
 }
 
 /// The MBot's own radius: the planner's fallback when the robot is already inside the margin.
@@ -49,6 +67,9 @@ impl Default for NavConfig {
             },
             motion,
             planner_refresh_s: 0.5,
+            // Corners and the final turn take seconds; 20 s without 5 cm is stuck.
+            progress_timeout_s: 20.0,
+            progress_min_m: 0.05,
         }
     }
 }
@@ -94,6 +115,8 @@ pub struct Navigator {
     path: Vec<Pose2>,
     status: NavStatus,
     path_changed: bool,
+    /// The least path left so far, m, and the robot time since it last shrank, s.
+    progress: (f64, f64),
 }
 
 impl Navigator {
@@ -110,6 +133,7 @@ impl Navigator {
             path: Vec::new(),
             status: NavStatus::Idle,
             path_changed: false,
+            progress: (f64::INFINITY, 0.0),
         }
     }
 
@@ -209,6 +233,7 @@ impl Navigator {
             return Err(e);
         }
         self.goal = Some(goal);
+        self.progress = (path_length(&self.path), 0.0);
         self.status = NavStatus::Following {
             goal: goal.dto(),
             remaining_m: path_length(&self.path),
@@ -253,6 +278,9 @@ impl Navigator {
             code: e.code(),
             message: e.to_string(),
         })?;
+        // A new path is measured afresh, but the time without progress goes on: a map that
+        // keeps changing must not keep a stuck robot going.
+        self.progress.0 = path_length(&poses);
         self.path = poses;
         self.path_changed = true;
         Ok(())
@@ -331,8 +359,29 @@ impl Navigator {
             self.stop_following();
             return BodyCommand::ZERO;
         }
+        let remaining = remaining_from(&self.path, pose.position());
         if let NavStatus::Following { remaining_m, .. } = &mut self.status {
-            *remaining_m = remaining_from(&self.path, pose.position());
+            *remaining_m = remaining;
+        }
+        let (least, stalled_s) = &mut self.progress;
+        if remaining <= *least - self.config.progress_min_m {
+            (*least, *stalled_s) = (remaining, 0.0);
+        } else {
+            *stalled_s += dt_s;
+        }
+        if *stalled_s >= self.config.progress_timeout_s {
+            let message = format!(
+                "no progress toward the goal for {:.0} s ({remaining:.2} m of the path left): check the follower's gains",
+                self.config.progress_timeout_s
+            );
+            self.fail(
+                goal,
+                NavError {
+                    code: "no_progress",
+                    message,
+                },
+            );
+            return BodyCommand::ZERO;
         }
         cmd
     }
@@ -425,5 +474,52 @@ mod tests {
                 assert!(clearance > 0.17, "{p:?} is {clearance:.3} m from a wall");
             }
         }
+    }
+
+    fn goal_across_the_room(nav: &mut Navigator, start: Pose2) {
+        nav.refresh_map(&room(), 0, start);
+        let goal = Goal {
+            position: Point2::new(1.7, 0.5),
+            theta: None,
+        };
+        assert_eq!(nav.set_goal(goal, start), Ok(()));
+    }
+
+    #[test]
+    fn a_goal_without_progress_fails_after_the_timeout_and_stops_the_robot() {
+        let mut nav = Navigator::new(NavConfig::default());
+        let stuck = Pose2::new(0.3, 0.5, 0.0);
+        goal_across_the_room(&mut nav, stuck);
+        let dt_s = 0.02;
+        let steps = (NavConfig::default().progress_timeout_s / dt_s) as usize;
+        for _ in 0..steps - 5 {
+            nav.step(stuck, dt_s);
+        }
+        assert!(nav.active(), "failed before its timeout");
+        let mut last = BodyCommand::ZERO;
+        for _ in 0..10 {
+            last = nav.step(stuck, dt_s);
+        }
+        match nav.status() {
+            NavStatus::Failed { code, reason, .. } => {
+                assert_eq!(code, "no_progress");
+                assert!(reason.contains("20 s"), "{reason}");
+            }
+            other => panic!("still {other:?}"),
+        }
+        assert_eq!(last, BodyCommand::ZERO);
+    }
+
+    #[test]
+    fn a_goal_that_keeps_moving_closer_does_not_time_out() {
+        let mut nav = Navigator::new(NavConfig::default());
+        let start = Pose2::new(0.3, 0.5, 0.0);
+        goal_across_the_room(&mut nav, start);
+        // 1 cm/s: slow, but 5 cm every 5 s.
+        for k in 0..3000 {
+            let x = 0.3 + 0.01 * f64::from(k) * 0.02;
+            nav.step(Pose2::new(x, 0.5, 0.0), 0.02);
+        }
+        assert!(nav.active(), "{:?}", nav.status());
     }
 }
