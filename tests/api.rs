@@ -842,19 +842,67 @@ async fn a_map_with_microscopic_cells_is_refused_and_slam_carries_on() {
     server.ready().await;
     // 1e-5 m cells: accepted before, with 580 MB of grid and a SLAM thread that never came back.
     let r = server
-        .request(
-            "PUT",
-            "/api/map",
-            &[],
-            b"0 0 2 2 0.00001
-0 0
-0 0
-",
-        )
+        .request("PUT", "/api/map", &[], b"0 0 2 2 0.00001\n0 0\n0 0\n")
         .await;
     assert_eq!(r.status, 400, "{}", r.text());
     assert_eq!(r.error_code(), "invalid_map");
     assert_eq!(server.status().await["slam"]["mode"], "full", "unchanged");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_global_localizations_does_not_stop_slam_from_processing_scans() {
+    let server = Server::start();
+    server.ready().await;
+    // On a large map, where spreading the particles takes milliseconds.
+    let side = 1200;
+    let mut map = format!("-30 -30 {side} {side} 0.05\n").into_bytes();
+    let row = vec!["-100"; side].join(" ") + "\n";
+    for _ in 0..side {
+        map.extend_from_slice(row.as_bytes());
+    }
+    server
+        .request("PUT", "/api/map", &[], &map)
+        .await
+        .assert_ok();
+    // 3000 of these, 16 at a time, once kept SLAM from any scan for seconds.
+    let addr = server.addr;
+    let senders: Vec<_> = (0..16)
+        .map(|_| {
+            tokio::spawn(async move {
+                for _ in 0..3000 / 16 {
+                    let json = [("Content-Type", "application/json")];
+                    let body = br#"{"global":true}"#;
+                    let r = http(addr, "POST", "/api/localization", &json, body).await;
+                    match r.status {
+                        200 => {}
+                        503 => assert_eq!(r.error_code(), "slam_busy"),
+                        other => panic!("{other}: {}", r.text()),
+                    }
+                }
+            })
+        })
+        .collect();
+    // SLAM keeps processing scans all the while (8 per second of robot time at --speed 10).
+    let (mut last, mut since, mut longest) = (0, Instant::now(), Duration::ZERO);
+    while !senders.iter().all(|s| s.is_finished()) {
+        let scans = server.status().await["slam"]["scans"].as_u64().unwrap_or(0);
+        if scans > last {
+            (last, since) = (scans, Instant::now());
+        }
+        longest = longest.max(since.elapsed());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    for sender in senders {
+        sender.await.expect("the sender ran");
+    }
+    eprintln!("longest time without a scan during the flood: {longest:?}");
+    assert!(longest < secs(1.0), "no scan for {longest:?}");
+    let scans = server.status().await["slam"]["scans"].as_u64().unwrap_or(0);
+    server
+        .wait_for("SLAM's next scans", secs(3.0), |s| {
+            s["slam"]["scans"].as_u64().unwrap_or(0) >= scans + 3
+        })
+        .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

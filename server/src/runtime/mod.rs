@@ -776,42 +776,39 @@ impl RobotLoop {
                         "mapping-only needs ground-truth poses, which this link does not have",
                     ))
                 } else {
-                    self.slam_mode = mode;
-                    self.slam_status.mode = mode.name().into();
-                    self.slam.command(SlamCommand::SetMode(mode, None));
-                    Ok(())
+                    self.slam_commands([SlamCommand::SetMode(mode, None)])
+                        .map(|()| self.set_slam_mode(mode))
                 };
                 self.answer(reply, result);
             }
             Request::SlamReset(reply) => {
                 // An empty map to localize on would stay empty: a reset maps again.
-                if self.slam_mode == SlamMode::LocalizationOnly {
-                    self.slam_mode = SlamMode::Full;
-                    self.slam_status.mode = self.slam_mode.name().into();
-                    self.slam
-                        .command(SlamCommand::SetMode(SlamMode::Full, None));
-                }
-                self.slam.command(SlamCommand::Reset);
-                self.answer(reply, Ok(()));
+                let result = if self.slam_mode == SlamMode::LocalizationOnly {
+                    self.slam_commands([
+                        SlamCommand::SetMode(SlamMode::Full, None),
+                        SlamCommand::Reset,
+                    ])
+                    .map(|()| self.set_slam_mode(SlamMode::Full))
+                } else {
+                    self.slam_commands([SlamCommand::Reset])
+                };
+                self.answer(reply, result);
             }
             Request::LoadMap(grid, reply) => {
-                self.slam_mode = SlamMode::LocalizationOnly;
-                self.slam_status.mode = self.slam_mode.name().into();
-                self.slam.command(SlamCommand::SetMode(
-                    SlamMode::LocalizationOnly,
-                    Some(*grid),
-                ));
-                self.answer(reply, Ok(()));
+                let mode = SlamMode::LocalizationOnly;
+                let result = self
+                    .slam_commands([SlamCommand::SetMode(mode, Some(*grid))])
+                    .map(|()| self.set_slam_mode(mode));
+                self.answer(reply, result);
             }
             Request::Localize(pose, reply) => {
-                match pose {
-                    Some(p) => {
-                        self.anchor = self.odometry.last().map(|o| (p, o.pose));
-                        self.slam.command(SlamCommand::InitialPose(p));
-                    }
-                    None => self.slam.command(SlamCommand::Global),
-                }
-                self.answer(reply, Ok(()));
+                let result = match pose {
+                    Some(p) => self
+                        .slam_commands([SlamCommand::InitialPose(p)])
+                        .map(|()| self.anchor = self.odometry.last().map(|o| (p, o.pose))),
+                    None => self.slam_commands([SlamCommand::Global]),
+                };
+                self.answer(reply, result);
             }
             Request::Shutdown(reply) => {
                 self.stop_motors();
@@ -820,6 +817,21 @@ impl RobotLoop {
             }
         }
         false
+    }
+
+    /// Hands SLAM changes to make, or refuses them while its queue is full.
+    fn slam_commands<const N: usize>(
+        &mut self,
+        commands: [SlamCommand; N],
+    ) -> Result<(), RuntimeError> {
+        self.slam.command(commands).map_err(|busy| {
+            RuntimeError::new(ErrorKind::Unavailable, "slam_busy", busy.to_string())
+        })
+    }
+
+    fn set_slam_mode(&mut self, mode: SlamMode) {
+        self.slam_mode = mode;
+        self.slam_status.mode = mode.name().into();
     }
 
     /// After the loop failed: the motors stopped and the failure in the status, as far as the

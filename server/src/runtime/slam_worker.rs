@@ -33,6 +33,14 @@ pub enum SlamCommand {
     Global,
 }
 
+/// The most changes that may wait for SLAM: each costs up to a scan update.
+pub const MAX_QUEUED_COMMANDS: usize = 8;
+
+/// SLAM has too many changes waiting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("SLAM has {MAX_QUEUED_COMMANDS} changes waiting: try again in a moment")]
+pub struct SlamBusy;
+
 /// What one update produced, for the runtime.
 pub struct SlamResult {
     /// The estimate at the scan's end.
@@ -172,13 +180,33 @@ impl SlamWorker {
         waiting.or(slot.working_on_us)
     }
 
-    /// Queues a change to SLAM, applied before the next scan.
-    pub fn command(&self, command: SlamCommand) {
-        if let Ok(mut slot) = self.slot.0.lock() {
-            slot.commands.push(command);
-            self.slot.1.notify_one();
-        }
+    /// Queues changes to SLAM, applied in order before the next scan; all or none. A new
+    /// starting pose (a pose or global localization) replaces one still waiting, since it would
+    /// be undone at once; beyond that at most [`MAX_QUEUED_COMMANDS`] wait, so that a flood of
+    /// requests cannot keep SLAM from its scans.
+    pub fn command<const N: usize>(&self, commands: [SlamCommand; N]) -> Result<(), SlamBusy> {
+        let Ok(mut slot) = self.slot.0.lock() else {
+            return Err(SlamBusy);
+        };
+        enqueue(&mut slot.commands, commands)?;
+        self.slot.1.notify_one();
+        Ok(())
     }
+}
+
+/// See [`SlamWorker::command`].
+fn enqueue<const N: usize>(
+    queue: &mut Vec<SlamCommand>,
+    commands: [SlamCommand; N],
+) -> Result<(), SlamBusy> {
+    let restarts = |c: &SlamCommand| matches!(c, SlamCommand::InitialPose(_) | SlamCommand::Global);
+    if N == 1 && commands.iter().all(restarts) && queue.last().is_some_and(restarts) {
+        queue.pop();
+    } else if queue.len() + N > MAX_QUEUED_COMMANDS {
+        return Err(SlamBusy);
+    }
+    queue.extend(commands);
+    Ok(())
 }
 
 fn run(
@@ -295,5 +323,46 @@ impl Drop for SlamWorker {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_flood_of_localization_requests_leaves_one_waiting() {
+        let mut queue = Vec::new();
+        for k in 0..3000 {
+            let command = if k % 2 == 0 {
+                SlamCommand::Global
+            } else {
+                SlamCommand::InitialPose(Pose2::new(f64::from(k), 0.0, 0.0))
+            };
+            assert_eq!(enqueue(&mut queue, [command]), Ok(()));
+        }
+        assert_eq!(queue.len(), 1);
+        assert!(matches!(queue[0], SlamCommand::InitialPose(p) if p.x == 2999.0));
+    }
+
+    #[test]
+    fn other_changes_wait_in_order_up_to_the_bound_then_are_refused_whole() {
+        let mut queue = Vec::new();
+        for _ in 0..MAX_QUEUED_COMMANDS - 1 {
+            assert_eq!(enqueue(&mut queue, [SlamCommand::Reset]), Ok(()));
+        }
+        let pair = [
+            SlamCommand::SetMode(SlamMode::Full, None),
+            SlamCommand::Reset,
+        ];
+        assert_eq!(enqueue(&mut queue, pair), Err(SlamBusy));
+        assert_eq!(
+            queue.len(),
+            MAX_QUEUED_COMMANDS - 1,
+            "none of the pair queued"
+        );
+        assert_eq!(enqueue(&mut queue, [SlamCommand::Global]), Ok(()));
+        assert_eq!(enqueue(&mut queue, [SlamCommand::Reset]), Err(SlamBusy));
+        assert!(matches!(queue.last(), Some(SlamCommand::Global)));
     }
 }
