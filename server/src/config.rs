@@ -44,7 +44,7 @@ impl RobotConfig {
     /// Writes the configuration to `path` atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
         let text = toml::to_string_pretty(self).context("cannot encode the configuration")?;
-        write_atomically(path, text.as_bytes())
+        Ok(write_atomically(path, text.as_bytes())?)
     }
 }
 

@@ -325,7 +325,7 @@ pub fn write_poses(path: &Path, poses: &[StampedPose]) -> Result<()> {
             p.time_us, p.pose.x, p.pose.y, p.pose.theta
         );
     }
-    write_atomically(path, text.as_bytes())
+    Ok(write_atomically(path, text.as_bytes())?)
 }
 
 /// An empty grid covering a trajectory plus the lidar's reach around it.
@@ -619,7 +619,10 @@ fn print_table(r: &Report, error: Option<&TrajectoryError>) {
 /// Writes a map as `.map` and a PNG beside it.
 pub fn write_map(path: &Path, map: &OccupancyGrid) -> Result<()> {
     write_atomically(path, map.to_map_string().as_bytes())?;
-    write_atomically(&path.with_extension("png"), &map.to_png()?)
+    Ok(write_atomically(
+        &path.with_extension("png"),
+        &map.to_png()?,
+    )?)
 }
 
 #[cfg(test)]
