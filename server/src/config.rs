@@ -1,15 +1,19 @@
 //! The robot's configuration file (TOML): firmware settings (geometry, calibration, gains,
 //! watchdogs), the runtime's (SLAM, navigation, control) and the simulator's. Every section
 //! and field is optional; missing ones take the MBot Classic defaults. Gains changed through
-//! the API are written back.
+//! the API are written back into the user's file: only the values that changed, in place, so
+//! that its comments and layout stay as the user wrote them.
 
-use crate::files::{read_text, write_atomically};
+use crate::files::{read_text, write_atomically, FileError};
 use crate::runtime::RuntimeConfig;
-use anyhow::{Context, Result};
 use mbot_firmware::FirmwareConfig;
 use robot_core::sim::SimConfig;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::io;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, PoisonError};
+use toml_edit::{ArrayOfTables, DocumentMut, InlineTable, Item, Table, TableLike};
 
 /// The whole file.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -23,28 +27,333 @@ pub struct RobotConfig {
     pub sim: SimConfig,
 }
 
+/// A configuration file that cannot be read, or a configuration that cannot be saved.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read or written.
+    #[error(transparent)]
+    File(#[from] FileError),
+    /// The file is there but blank: what an interrupted save by an older botlab left. Taking
+    /// it for the defaults would silently lose the user's settings.
+    #[error(
+        "{}, line 1: the configuration file is empty; restore it, or delete it to start from the defaults",
+        .path.display()
+    )]
+    Empty {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The file is not a valid configuration.
+    #[error("{}: invalid configuration: {message}", place(.path, *.at))]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// Line and column (from 1) of the fault, when it has one.
+        at: Option<(usize, usize)>,
+        /// What is wrong.
+        message: String,
+    },
+    /// The configuration could not be turned into TOML.
+    #[error("cannot encode the configuration: {0}")]
+    Encode(String),
+    /// The edited file would not read back as the configuration being saved; it was left as
+    /// it was.
+    #[error("{}: not saved: {reason}", .path.display())]
+    NotSaved {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// `PATH, line L, column C`, or the path alone.
+fn place(path: &Path, at: Option<(usize, usize)>) -> String {
+    match at {
+        Some((line, column)) => format!("{}, line {line}, column {column}", path.display()),
+        None => path.display().to_string(),
+    }
+}
+
+/// The line and column (from 1) of the start of `span` in `text`.
+fn line_and_column(text: &str, span: Range<usize>) -> (usize, usize) {
+    let offset = span.start.min(text.len());
+    let before = &text.as_bytes()[..offset];
+    let line_start = before
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(0, |i| i + 1);
+    let column = text
+        .get(line_start..offset)
+        .map_or(0, |s| s.chars().count());
+    (
+        before.iter().filter(|&&b| b == b'\n').count() + 1,
+        column + 1,
+    )
+}
+
+/// A parse failure of `path`'s `text`, placed at its line when the parser says where.
+fn invalid(path: &Path, text: &str, span: Option<Range<usize>>, message: &str) -> ConfigError {
+    ConfigError::Invalid {
+        path: path.to_path_buf(),
+        at: span.map(|span| line_and_column(text, span)),
+        message: message.trim().to_string(),
+    }
+}
+
+/// One save at a time in this process: each reads the user's file, edits it and replaces it,
+/// and two interleaved would lose one's changes.
+static SAVES: Mutex<()> = Mutex::new(());
+
 impl RobotConfig {
     /// Reads `path`; a file that does not exist yet gives the defaults (it is created on the
-    /// first save).
-    pub fn load(path: &Path) -> Result<Self> {
+    /// first save). A blank file is refused, not taken for the defaults.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
         if !path.exists() {
             return Ok(Self::default());
         }
         let text = read_text(path)?;
-        Self::parse(&text).with_context(|| format!("{}: invalid configuration", path.display()))
+        if text.trim().is_empty() {
+            return Err(ConfigError::Empty {
+                path: path.to_path_buf(),
+            });
+        }
+        Self::parse(&text).map_err(|e| match e.downcast_ref::<toml::de::Error>() {
+            Some(e) => invalid(path, &text, e.span(), e.message()),
+            None => invalid(path, &text, None, &format!("{e:#}")),
+        })
     }
 
     /// Parses and checks a configuration file's text.
-    pub fn parse(text: &str) -> Result<Self> {
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
         let config: RobotConfig = toml::from_str(text)?;
         config.runtime.slam.validate()?;
         Ok(config)
     }
 
-    /// Writes the configuration to `path` atomically.
-    pub fn save(&self, path: &Path) -> Result<()> {
-        let text = toml::to_string_pretty(self).context("cannot encode the configuration")?;
-        Ok(write_atomically(path, text.as_bytes())?)
+    /// Saves the configuration into the file at `path` (through a symlink to its target),
+    /// atomically: the values that differ from what the file says now are written in place,
+    /// everything else in the file is kept as it is. A missing file is created with only what
+    /// differs from the defaults; a file that is not a valid configuration is left alone.
+    pub fn save(&self, path: &Path) -> Result<(), ConfigError> {
+        let _one_writer = SAVES.lock().unwrap_or_else(PoisonError::into_inner);
+        let text = match read_text(path) {
+            Ok(text) => text,
+            Err(FileError::Read { source, .. }) if source.kind() == io::ErrorKind::NotFound => {
+                String::new()
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let mut document: DocumentMut = text
+            .parse()
+            .map_err(|e: toml_edit::TomlError| invalid(path, &text, e.span(), e.message()))?;
+        let on_disk: RobotConfig =
+            toml::from_str(&text).map_err(|e| invalid(path, &text, e.span(), e.message()))?;
+        apply_changes(
+            document.as_table_mut(),
+            Kind::Standard,
+            &[],
+            &as_tree(&on_disk)?,
+            &as_tree(self)?,
+        );
+        let mut edited = document.to_string();
+        if text.trim().is_empty() {
+            edited.insert_str(0, NEW_FILE_HEADER);
+        }
+        match Self::parse(&edited) {
+            Ok(read_back) if read_back == *self => {}
+            Ok(_) => {
+                return Err(ConfigError::NotSaved {
+                    path: path.to_path_buf(),
+                    reason: "the edited file would read back differently".into(),
+                })
+            }
+            Err(e) => {
+                return Err(ConfigError::NotSaved {
+                    path: path.to_path_buf(),
+                    reason: format!("the edited file would not read back: {e:#}"),
+                })
+            }
+        }
+        write_atomically(path, edited.as_bytes())?;
+        Ok(())
+    }
+}
+
+/// The first line of a configuration file that a save creates.
+const NEW_FILE_HEADER: &str =
+    "# botlab's robot configuration; settings not given here take their defaults.\n";
+
+/// A configuration as a TOML tree, with its numbers as the file would spell them (an `f32`
+/// gain of 0.55 stays 0.55, not 0.550000011920929).
+fn as_tree(config: &RobotConfig) -> Result<toml::Table, ConfigError> {
+    let text = toml::to_string(config).map_err(|e| ConfigError::Encode(e.to_string()))?;
+    toml::from_str(&text).map_err(|e| ConfigError::Encode(e.to_string()))
+}
+
+/// How a table is written in the user's document; a table added inside it is written alike.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    /// `[a.b]`.
+    Standard,
+    /// `b.c = 1` inside `[a]`.
+    Dotted,
+    /// `b = { c = 1 }`.
+    Inline,
+}
+
+/// The kind of a table item of the document, if it is one.
+fn kind_of(item: &Item) -> Option<Kind> {
+    match item {
+        Item::Table(t) if t.is_dotted() => Some(Kind::Dotted),
+        Item::Table(_) => Some(Kind::Standard),
+        Item::Value(toml_edit::Value::InlineTable(t)) if t.is_dotted() => Some(Kind::Dotted),
+        Item::Value(toml_edit::Value::InlineTable(_)) => Some(Kind::Inline),
+        _ => None,
+    }
+}
+
+/// An empty table of that kind; a standard one prints no header until it holds values.
+fn empty_table(kind: Kind) -> Item {
+    match kind {
+        Kind::Standard | Kind::Dotted => {
+            let mut table = Table::new();
+            table.set_implicit(true);
+            table.set_dotted(kind == Kind::Dotted);
+            Item::Table(table)
+        }
+        Kind::Inline => Item::Value(InlineTable::new().into()),
+    }
+}
+
+/// Writes into `user`, the table at `path` of the user's document, written as `kind`, each
+/// value where `new` differs from `old` (what the document means now, defaults filled in).
+/// Untouched values keep their text, comments and place; a changed value keeps its comments.
+/// A table the document lacks is added with the changed values only if its type takes the
+/// others' defaults, else whole.
+fn apply_changes(
+    user: &mut dyn TableLike,
+    kind: Kind,
+    path: &[&str],
+    old: &toml::Table,
+    new: &toml::Table,
+) {
+    let no_table = toml::Table::new();
+    for (key, value) in new {
+        let before = old.get(key);
+        if before == Some(value) {
+            continue;
+        }
+        if let toml::Value::Table(new_table) = value {
+            let old_table = before.and_then(toml::Value::as_table).unwrap_or(&no_table);
+            let path = [path, &[key.as_str()]].concat();
+            let inner = match user.get(key).and_then(kind_of) {
+                Some(existing) => existing,
+                None if takes_defaults(&path, old_table, new_table) => {
+                    user.insert(key, empty_table(kind));
+                    kind
+                }
+                None => {
+                    user.insert(key, whole_table(new_table, kind));
+                    continue;
+                }
+            };
+            if let Some(table) = user.get_mut(key).and_then(Item::as_table_like_mut) {
+                apply_changes(table, inner, &path, old_table, new_table);
+            }
+            continue;
+        }
+        let replacement = to_item(value, kind);
+        match (user.get_mut(key), replacement) {
+            (Some(Item::Value(existing)), Item::Value(mut replacement)) => {
+                *replacement.decor_mut() = existing.decor().clone();
+                *existing = replacement;
+            }
+            (Some(existing), replacement) => *existing = replacement,
+            (None, replacement) => {
+                user.insert(key, replacement);
+            }
+        }
+    }
+    for key in old.keys().filter(|key| !new.contains_key(*key)) {
+        user.remove(key);
+    }
+}
+
+/// Whether the table at `path` reads as a configuration with only its values that differ
+/// from `old` (sub-tables whole): some types (a PID's gains) need all their fields.
+fn takes_defaults(path: &[&str], old: &toml::Table, new: &toml::Table) -> bool {
+    let changed: toml::Table = new
+        .iter()
+        .filter(|(key, value)| old.get(*key) != Some(*value))
+        .map(|(key, value)| (key.clone(), value.clone()))
+        .collect();
+    let probe = path.iter().rev().fold(changed, |inner, key| {
+        toml::Table::from_iter([(key.to_string(), toml::Value::Table(inner))])
+    });
+    toml::Value::Table(probe).try_into::<RobotConfig>().is_ok()
+}
+
+/// All of `table`, written as `kind`.
+fn whole_table(table: &toml::Table, kind: Kind) -> Item {
+    match kind {
+        Kind::Standard => Item::Table(standard_table(table)),
+        Kind::Dotted => {
+            let mut table = standard_table(table);
+            table.set_dotted(true);
+            Item::Table(table)
+        }
+        Kind::Inline => Item::Value(to_value(&toml::Value::Table(table.clone()))),
+    }
+}
+
+/// A value for a table written as `kind`: an array of tables is `[[a]]` sections in a
+/// standard table, everything else a plain value.
+fn to_item(value: &toml::Value, kind: Kind) -> Item {
+    match value {
+        toml::Value::Array(tables)
+            if kind == Kind::Standard
+                && !tables.is_empty()
+                && tables.iter().all(toml::Value::is_table) =>
+        {
+            let mut array = ArrayOfTables::new();
+            for table in tables.iter().filter_map(toml::Value::as_table) {
+                array.push(standard_table(table));
+            }
+            Item::ArrayOfTables(array)
+        }
+        value => Item::Value(to_value(value)),
+    }
+}
+
+/// A `[section]` with `table`'s contents, its sub-tables as sections too.
+fn standard_table(table: &toml::Table) -> Table {
+    let mut out = Table::new();
+    for (key, value) in table {
+        let item = match value {
+            toml::Value::Table(inner) => Item::Table(standard_table(inner)),
+            value => to_item(value, Kind::Standard),
+        };
+        out.insert(key, item);
+    }
+    out
+}
+
+/// A TOML value as the document's value type, without decoration.
+fn to_value(value: &toml::Value) -> toml_edit::Value {
+    match value {
+        toml::Value::String(s) => s.as_str().into(),
+        toml::Value::Integer(i) => (*i).into(),
+        toml::Value::Float(f) => (*f).into(),
+        toml::Value::Boolean(b) => (*b).into(),
+        toml::Value::Datetime(d) => (*d).into(),
+        toml::Value::Array(items) => toml_edit::Value::Array(items.iter().map(to_value).collect()),
+        toml::Value::Table(table) => toml_edit::Value::InlineTable(
+            table
+                .iter()
+                .map(|(key, value)| (key.as_str(), to_value(value)))
+                .collect(),
+        ),
     }
 }
 
@@ -92,6 +401,162 @@ mod tests {
             RobotConfig::load(&good).expect("loads"),
             RobotConfig::default()
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A directory of the test's own, emptied first.
+    fn temp_dir(test: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("botlab-config-{}-{test}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        dir
+    }
+
+    const USER_FILE: &str = "# Tuned on the lab's carpet.\n\
+                             [firmware.controller.wheel]\n\
+                             kp = 0.3 # from the step response\n\
+                             ki = 0.1\n\
+                             kd = 0.0\n";
+
+    #[test]
+    fn a_save_rewrites_only_the_changed_values_and_keeps_the_comments() {
+        let dir = temp_dir("comments");
+        let path = dir.join("robot.toml");
+        std::fs::write(&path, USER_FILE).expect("write");
+        let mut config = RobotConfig::load(&path).expect("loads");
+        config.firmware.controller.wheel.kp = 0.55;
+        config.firmware.controller.angular.kd = 0.002;
+        config.save(&path).expect("saves");
+        let text = std::fs::read_to_string(&path).expect("readable");
+        assert_eq!(
+            text,
+            "# Tuned on the lab's carpet.\n\
+             [firmware.controller.wheel]\n\
+             kp = 0.55 # from the step response\n\
+             ki = 0.1\n\
+             kd = 0.0\n\
+             \n\
+             [firmware.controller.angular]\n\
+             kp = 0.15\n\
+             ki = 0.0\n\
+             kd = 0.002\n"
+        );
+        assert_eq!(RobotConfig::load(&path).expect("reloads"), config);
+        // Saving what the file already says changes nothing.
+        config.save(&path).expect("saves");
+        assert_eq!(std::fs::read_to_string(&path).expect("readable"), text);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_save_into_inline_and_dotted_tables_keeps_their_layout() {
+        let dir = temp_dir("layouts");
+        let path = dir.join("robot.toml");
+        let user = "[firmware.controller]\n\
+                    wheel = { kp = 0.3, ki = 0.1, kd = 0.0 } # inline\n\
+                    angular.kp = 0.2 # dotted\n\
+                    angular.ki = 0.0\n\
+                    angular.kd = 0.001\n";
+        std::fs::write(&path, user).expect("write");
+        let mut config = RobotConfig::load(&path).expect("loads");
+        config.firmware.controller.wheel.kp = 0.4;
+        config.firmware.controller.angular.kp = 0.25;
+        config.save(&path).expect("saves");
+        let text = std::fs::read_to_string(&path).expect("readable");
+        assert_eq!(
+            text,
+            "[firmware.controller]\n\
+             wheel = { kp = 0.4, ki = 0.1, kd = 0.0 } # inline\n\
+             angular.kp = 0.25 # dotted\n\
+             angular.ki = 0.0\n\
+             angular.kd = 0.001\n"
+        );
+        assert_eq!(RobotConfig::load(&path).expect("reloads"), config);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_first_save_writes_only_the_tables_that_differ_from_the_defaults() {
+        let dir = temp_dir("new");
+        let path = dir.join("robot.toml");
+        let mut config = RobotConfig::default();
+        config.firmware.controller.wheel.kp = 0.55;
+        config.save(&path).expect("saves");
+        let text = std::fs::read_to_string(&path).expect("readable");
+        assert_eq!(
+            text,
+            format!(
+                "{NEW_FILE_HEADER}[firmware.controller.wheel]\nkp = 0.55\nki = 0.0\nkd = 0.01\n"
+            )
+        );
+        assert_eq!(RobotConfig::load(&path).expect("reloads"), config);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_save_leaves_a_file_that_is_not_a_configuration_alone() {
+        let dir = temp_dir("invalid");
+        let path = dir.join("robot.toml");
+        let broken = "[firmware.controller.wheel]\nkp = \"fast\"\n";
+        std::fs::write(&path, broken).expect("write");
+        let err = RobotConfig::default()
+            .save(&path)
+            .expect_err("not a configuration");
+        assert!(format!("{err:#}").contains("line 2"), "{err:#}");
+        assert_eq!(std::fs::read_to_string(&path).expect("readable"), broken);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_blank_or_unparsable_file_is_refused_naming_the_file_and_the_line() {
+        let dir = temp_dir("refused");
+        for (name, text, at) in [
+            ("empty.toml", "", "line 1"),
+            ("blank.toml", " \n\t\n", "line 1"),
+            (
+                "syntax.toml",
+                "# a comment\n[runtime]\nmap_size_m = = 3\n",
+                "line 3, column 14",
+            ),
+            (
+                "unknown.toml",
+                "[firmware]\nwheel_size = 3\n",
+                "line 2, column 1",
+            ),
+        ] {
+            let path = dir.join(name);
+            std::fs::write(&path, text).expect("write");
+            let err = format!("{:#}", RobotConfig::load(&path).expect_err("refused"));
+            assert!(
+                err.contains(&format!("{}, {at}", path.display())),
+                "{name}: {err}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_table_added_inside_an_inline_or_dotted_table_is_written_alike() {
+        let dir = temp_dir("added");
+        let path = dir.join("robot.toml");
+        for (user, added) in [
+            (
+                "[firmware]\ncontroller = { wheel = { kp = 0.3, ki = 0.1, kd = 0.0 } }\n",
+                "angular = { kp = 0.15, ki = 0.0, kd = 0.002 }",
+            ),
+            (
+                "[firmware]\ncontroller.wheel.kp = 0.3\ncontroller.wheel.ki = 0.1\ncontroller.wheel.kd = 0.0\n",
+                "controller.angular.kd = 0.002",
+            ),
+        ] {
+            std::fs::write(&path, user).expect("write");
+            let mut config = RobotConfig::load(&path).expect("loads");
+            config.firmware.controller.angular.kd = 0.002;
+            config.save(&path).expect("saves");
+            let text = std::fs::read_to_string(&path).expect("readable");
+            assert!(text.contains(added), "{added:?} in:\n{text}");
+            assert_eq!(RobotConfig::load(&path).expect("reloads"), config, "{text}");
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

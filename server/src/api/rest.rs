@@ -122,42 +122,41 @@ pub async fn put_pid(
         .runtime
         .request(|r| Request::SetPid(Box::new(b), r))
         .await?;
-    let saved = {
-        let mut config = s.config.lock().map_err(|_| {
-            ApiError::new(
-                StatusCode::INTERNAL_SERVER_ERROR,
-                "config_lock",
-                "the configuration is unavailable",
-            )
-        })?;
-        let f = &applied.firmware;
-        let c = &mut config.firmware.controller;
-        (c.mode, c.angular, c.wheel, c.accel_mps2, c.decel_mps2) =
-            (f.mode, f.angular, f.wheel, f.accel_mps2, f.decel_mps2);
-        config.firmware.watchdog.cmd_timeout_us = u64::from(f.cmd_timeout_ms) * 1000;
-        config.runtime.navigation.motion = applied.motion.clone();
-        config.clone()
-    };
-    if let Some(path) = &s.config_path {
-        let path = path.clone();
-        tokio::task::spawn_blocking(move || saved.save(&path))
-            .await
-            .map_err(|e| {
-                ApiError::new(
-                    StatusCode::INTERNAL_SERVER_ERROR,
-                    "save_failed",
-                    e.to_string(),
-                )
-            })?
-            .map_err(|e| {
-                ApiError::new(
-                    StatusCode::INTERNAL_SERVER_ERROR,
-                    "save_failed",
-                    format!("{e:#}"),
-                )
-            })?;
-    }
+    // Saved on a blocking thread: the save waits for the disk.
+    let state = Arc::clone(&s);
+    tokio::task::spawn_blocking(move || save_gains_in_force(&state))
+        .await
+        .map_err(|e| save_failed(e.to_string()))??;
     Ok(Json(applied))
+}
+
+fn save_failed(message: String) -> ApiError {
+    ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "save_failed", message)
+}
+
+/// Copies the gains in force into the configuration and saves it, if it has a file. The
+/// gains in force, not one request's: concurrent requests resume in any order, and the file
+/// must end with what the robot runs. Under the lock, so that saves land in the order of the
+/// changes.
+fn save_gains_in_force(s: &AppState) -> Result<(), ApiError> {
+    let mut config = s.config.lock().map_err(|_| {
+        ApiError::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "config_lock",
+            "the configuration is unavailable",
+        )
+    })?;
+    let in_force = s.runtime.pid.borrow().clone();
+    let f = &in_force.firmware;
+    let c = &mut config.firmware.controller;
+    (c.mode, c.angular, c.wheel, c.accel_mps2, c.decel_mps2) =
+        (f.mode, f.angular, f.wheel, f.accel_mps2, f.decel_mps2);
+    config.firmware.watchdog.cmd_timeout_us = u64::from(f.cmd_timeout_ms) * 1000;
+    config.runtime.navigation.motion = in_force.motion;
+    match &s.config_path {
+        Some(path) => config.save(path).map_err(|e| save_failed(format!("{e:#}"))),
+        None => Ok(()),
+    }
 }
 
 fn current_map(s: &AppState) -> OccupancyGrid {
