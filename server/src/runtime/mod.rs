@@ -219,7 +219,7 @@ impl PidSettings {
 impl RuntimeConfig {
     /// Every field against its range (SLAM's by its own rules), named by its path in the
     /// configuration file's `[runtime]` section.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         check("map_size_m", self.map_size_m, 1.0, 200.0)?;
         check(
             "map_resolution_m",
@@ -250,7 +250,7 @@ impl RuntimeConfig {
 
 /// A configuration the runtime cannot run with.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ConfigError {
+pub enum InvalidSetting {
     /// A value outside its documented range.
     #[error("{0}")]
     OutOfRange(#[from] OutOfRange),
@@ -259,12 +259,12 @@ pub enum ConfigError {
     Slam(#[from] robot_core::slam::SlamConfigError),
 }
 
-impl ConfigError {
+impl InvalidSetting {
     /// The same error for the field inside `section`.
     pub fn within(self, section: &'static str) -> Self {
         match self {
-            ConfigError::OutOfRange(e) => ConfigError::OutOfRange(e.within(section)),
-            ConfigError::Slam(e) => ConfigError::Slam(e),
+            InvalidSetting::OutOfRange(e) => InvalidSetting::OutOfRange(e.within(section)),
+            InvalidSetting::Slam(e) => InvalidSetting::Slam(e),
         }
     }
 }
