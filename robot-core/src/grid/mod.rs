@@ -35,6 +35,10 @@ pub const fn is_free(log_odds: i8) -> bool {
 /// large needs about 33 bytes a cell.
 pub const MAX_CELLS: usize = 1 << 26;
 
+/// The most cells a side may have: 3.2 km at 5 cm. Map streams address cells with 16-bit
+/// coordinates (docs/api.md), so a longer side could not be sent.
+pub const MAX_SIDE_CELLS: usize = u16::MAX as usize;
+
 /// The finest cell accepted, m: a centimetre lidar needs no finer, and finer cells make every
 /// algorithm whose reach is set in metres (the likelihood field's kernel, the obstacle margin,
 /// rays) cost the square of it.
@@ -73,8 +77,9 @@ impl Cell {
 /// Why a grid could not be built.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum GridError {
-    /// Width or height is zero, or the grid is larger than [`MAX_CELLS`].
-    #[error("grid size {width}×{height} is outside 1…{MAX_CELLS} cells")]
+    /// Width or height is zero or longer than [`MAX_SIDE_CELLS`], or the grid is larger than
+    /// [`MAX_CELLS`].
+    #[error("grid size {width}×{height} is outside 1…{MAX_SIDE_CELLS} cells a side and {MAX_CELLS} cells in all")]
     BadSize {
         /// Columns asked for.
         width: u64,
@@ -186,7 +191,8 @@ impl OccupancyGrid {
         origin: Point2,
     ) -> Result<(), GridError> {
         let cells = width.checked_mul(height);
-        if width == 0 || height == 0 || cells.is_none_or(|n| n > MAX_CELLS as u64) {
+        let side_ok = |n: u64| (1..=MAX_SIDE_CELLS as u64).contains(&n);
+        if !side_ok(width) || !side_ok(height) || cells.is_none_or(|n| n > MAX_CELLS as u64) {
             return Err(GridError::BadSize { width, height });
         }
         if !(MIN_RESOLUTION_M..=MAX_RESOLUTION_M).contains(&resolution_m) {
@@ -363,6 +369,11 @@ mod tests {
             OccupancyGrid::new(1 << 14, 1 << 13, 0.1, o),
             Err(GridError::BadSize { .. })
         ));
+        assert!(matches!(
+            OccupancyGrid::new(MAX_SIDE_CELLS + 1, 1, 0.1, o),
+            Err(GridError::BadSize { .. })
+        ));
+        assert!(OccupancyGrid::new(MAX_SIDE_CELLS, 1, 0.1, o).is_ok());
         assert!(matches!(
             OccupancyGrid::new(3, 3, 0.0, o),
             Err(GridError::BadResolution(_))

@@ -1,7 +1,10 @@
 //! Binary WebSocket frames: the map as int8 cells (a keyframe, then changed tiles), particles
 //! and lidar scans as packed little-endian f32. Layouts are in docs/api.md.
 
-use robot_core::grid::OccupancyGrid;
+use robot_core::grid::{OccupancyGrid, MAX_SIDE_CELLS};
+
+// Tile coordinates travel as u16.
+const _: () = assert!(MAX_SIDE_CELLS <= u16::MAX as usize);
 
 /// Frame type bytes.
 pub const MAP_KEYFRAME: u8 = 1;
@@ -70,6 +73,7 @@ pub fn map_delta(epoch: u64, version: u64, old: &[i8], new: &OccupancyGrid) -> O
     }
     for (tx, ty, tw, th) in tiles {
         for v in [tx, ty, tw, th] {
+            // Exact: a grid's side is at most MAX_SIDE_CELLS = u16::MAX cells.
             out.extend_from_slice(&(v as u16).to_le_bytes());
         }
         for y in ty..ty + th {
@@ -155,5 +159,17 @@ mod tests {
         let s = scan([0.0, 1.0, 2.0], &[(0.5, 1.5), (1.0, 0.0)]);
         assert_eq!(s.len(), 8 + 12 + 16);
         assert_eq!(&s[20..24], &0.5f32.to_le_bytes());
+    }
+
+    #[test]
+    fn a_delta_on_the_widest_grid_addresses_its_last_tile_exactly() {
+        let width = MAX_SIDE_CELLS;
+        let mut grid = OccupancyGrid::new(width, 1, 0.05, Point2::default()).expect("grid");
+        let old = grid.cells().to_vec();
+        grid.cells_mut()[width - 1] = 42;
+        let frame = map_delta(0, 1, &old, &grid).expect("a changed tile");
+        let mut copy = old.clone();
+        apply_delta(&mut copy, width, &frame);
+        assert_eq!(copy, grid.cells());
     }
 }
