@@ -382,6 +382,11 @@ impl From<Mode> for SlamMode {
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    // State changes on stderr; stdout stays for the address line and the tools' tables.
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
     let outcome = match args.command.unwrap_or(Command::Serve(ServeCli::default())) {
         Command::Serve(cli) => serve::run(cli.into()),
         Command::Explore(cli) => cli::explore::run(cli),

@@ -119,7 +119,7 @@ async fn until_stopped(
     axum::serve(listener, api::router(Arc::clone(&state)))
         .with_graceful_shutdown(async move {
             tokio::select! {
-                () = stop => {}
+                () = stop => tracing::info!("stopping: motors first, then the connections"),
                 // A server whose robot loop is gone would answer as if all were well.
                 why = shutdown_state.runtime.failed() => {
                     let _ = failure_tx.send(why);

@@ -154,7 +154,13 @@ fn save_gains_in_force(s: &AppState) -> Result<(), ApiError> {
     config.firmware.watchdog.cmd_timeout_us = u64::from(f.cmd_timeout_ms) * 1000;
     config.runtime.navigation.motion = in_force.motion;
     match &s.config_path {
-        Some(path) => config.save(path).map_err(|e| save_failed(format!("{e:#}"))),
+        Some(path) => {
+            config
+                .save(path)
+                .map_err(|e| save_failed(format!("{e:#}")))?;
+            tracing::info!("gains saved to {}", path.display());
+            Ok(())
+        }
         None => Ok(()),
     }
 }

@@ -759,6 +759,7 @@ impl RobotLoop {
                     })
                 };
                 let result = result.map(|()| {
+                    tracing::info!("gains changed: {settings:?}");
                     self.link
                         .send(Message::Gains(settings.firmware.to_message()));
                     self.nav.set_motion(settings.motion.clone(), self.pose());
@@ -837,12 +838,12 @@ impl RobotLoop {
     /// After the loop failed: the motors stopped and the failure in the status, as far as the
     /// loop's state still allows.
     fn fail(&mut self, why: &str) {
-        eprintln!("botlab: {why}; stopping the motors");
+        tracing::error!("{why}; stopping the motors");
         let stopped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             self.stop_motors();
         }));
         if stopped.is_err() {
-            eprintln!("botlab: the stop could not be sent");
+            tracing::error!("the stop could not be sent");
         }
         self.failure = Some(why.to_string());
         let published = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -1222,6 +1223,7 @@ impl RobotLoop {
             truth_distance_m: self.link.truth_distance_m(),
             failure: self.failure.clone(),
         };
+        status.log_changes(&self.publishers.status.borrow());
         self.publishers.status.send_replace(status);
     }
 }

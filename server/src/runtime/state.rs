@@ -46,6 +46,64 @@ pub struct PoseUpdate {
     pub published_us: u64,
 }
 
+impl Status {
+    /// Logs what changed from `before` that a user would want to read afterwards: the
+    /// emergency stop, pauses, goals, exploration, SLAM's mode, the link and a failure.
+    pub fn log_changes(&self, before: &Status) {
+        if self.estop != before.estop {
+            if self.estop {
+                tracing::warn!("emergency stop engaged: motors stopped");
+            } else {
+                tracing::info!("emergency stop released");
+            }
+        }
+        if self.paused != before.paused {
+            match &self.paused {
+                Some(why) => tracing::warn!("autonomy paused: {why}"),
+                None => tracing::info!("autonomy resumed"),
+            }
+        }
+        let kind = std::mem::discriminant::<NavStatus>;
+        if kind(&self.navigation) != kind(&before.navigation) {
+            tracing::info!("navigation: {:?}", self.navigation);
+        }
+        let e = (&self.exploration.state, self.exploration.active);
+        if e != (&before.exploration.state, before.exploration.active) {
+            tracing::info!(
+                "exploration: {:?}, active {} ({})",
+                self.exploration.state,
+                self.exploration.active,
+                self.exploration.reason.as_deref().unwrap_or("")
+            );
+        }
+        if self.slam.mode != before.slam.mode {
+            tracing::info!("SLAM mode: {}", self.slam.mode);
+        }
+        let link = |s: &Status| (s.link.connected, s.link.lidar_connected, s.link.firmware);
+        if link(self) != link(before) {
+            tracing::info!(
+                "link: robot {}, lidar {}, firmware {}",
+                if self.link.connected {
+                    "connected"
+                } else {
+                    "disconnected"
+                },
+                if self.link.lidar_connected {
+                    "connected"
+                } else {
+                    "disconnected"
+                },
+                self.link.firmware.unwrap_or("unknown")
+            );
+        }
+        if self.failure != before.failure {
+            if let Some(why) = &self.failure {
+                tracing::error!("robot loop failed: {why}");
+            }
+        }
+    }
+}
+
 /// The SLAM map with a version that changes with every update.
 #[derive(Debug, Clone)]
 pub struct MapSnapshot {
