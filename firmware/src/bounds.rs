@@ -5,8 +5,9 @@
 
 use core::fmt;
 
-/// How deep a field may sit in its configuration.
-const MAX_DEPTH: usize = 8;
+/// How deep a field may sit in its configuration: 6, as in
+/// `runtime.navigation.motion.pure_pursuit.limits.max_speed_mps`; few, to keep the error small.
+const MAX_DEPTH: usize = 6;
 
 /// A setting outside its range (or not a finite number).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -251,6 +251,16 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
     detection
 }
 
+impl FrontierConfig {
+    /// Robot radius 0…1 m, frontier size 0…10 m, size gain 0…100, goal reach 0…5 m.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("robot_radius_m", self.robot_radius_m, 0.0, 1.0)?;
+        check("min_size_m", self.min_size_m, 0.0, 10.0)?;
+        check("size_gain", self.size_gain, 0.0, 100.0)?;
+        check("goal_reach_m", self.goal_reach_m, 0.0, 5.0)
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -422,15 +432,5 @@ pub(crate) mod tests {
         let g = grid(&["#####", "#...#", "#...#", "#####"], 0.1);
         let d = find_frontiers(&g, Point2::new(0.25, 0.15), &FrontierConfig::default());
         assert_eq!(d, Detection::default());
-    }
-}
-
-impl FrontierConfig {
-    /// Robot radius 0…1 m, frontier size 0…10 m, size gain 0…100, goal reach 0…5 m.
-    pub fn validate(&self) -> Result<(), OutOfRange> {
-        check("robot_radius_m", self.robot_radius_m, 0.0, 1.0)?;
-        check("min_size_m", self.min_size_m, 0.0, 10.0)?;
-        check("size_gain", self.size_gain, 0.0, 100.0)?;
-        check("goal_reach_m", self.goal_reach_m, 0.0, 5.0)
     }
 }
