@@ -3,6 +3,7 @@
 //! through its REST API and its WebSocket, as the dashboard would.
 
 #[path = "support/mod.rs"]
+#[allow(dead_code)]
 mod support;
 
 use serde_json::{json, Value};
@@ -1203,11 +1204,11 @@ async fn a_token_guards_the_api_and_the_websocket_but_not_the_page() {
         "--speed",
         "10",
         "--token",
-        "secret",
+        "s3cret-0123456789",
     ]);
     assert_eq!(
         server.token.as_deref(),
-        Some("secret"),
+        Some("s3cret-0123456789"),
         "the token is printed"
     );
     let addr = server.addr;
@@ -1230,13 +1231,13 @@ async fn a_token_guards_the_api_and_the_websocket_but_not_the_page() {
         addr,
         "GET",
         "/api/status",
-        &[("Authorization", "Bearer secret")],
+        &[("Authorization", "Bearer s3cret-0123456789")],
         b"",
     )
     .await;
     r.assert_ok();
     assert!(r.json()["pose"].is_object());
-    let r = http(addr, "GET", "/api/status?token=secret", &[], b"").await;
+    let r = http(addr, "GET", "/api/status?token=s3cret-0123456789", &[], b"").await;
     r.assert_ok();
     // Changing requests too.
     let r = http(addr, "POST", "/api/estop", &[], b"").await;
@@ -1246,7 +1247,8 @@ async fn a_token_guards_the_api_and_the_websocket_but_not_the_page() {
         Err(e) => panic!("/ws without the token: {e:?}"),
         Ok(_) => panic!("/ws without the token was accepted"),
     }
-    let mut ws = WsClient::connect(addr, "/ws?token=secret").expect("/ws with the token");
+    let mut ws =
+        WsClient::connect(addr, "/ws?token=s3cret-0123456789").expect("/ws with the token");
     assert!(ws.next(secs(5.0)).is_some(), "messages with the token");
     let page = http(addr, "GET", "/", &[], b"").await;
     assert_eq!(page.status, 200, "the page loads without the token");
@@ -1264,7 +1266,7 @@ async fn unknown_api_paths_need_the_token_too() {
         "--speed",
         "10",
         "--token",
-        "secret",
+        "s3cret-0123456789",
     ]);
     // Without the token, /api must not tell which endpoints exist.
     for (method, path) in [("GET", "/api/nope"), ("POST", "/api/status/x")] {
@@ -1276,7 +1278,7 @@ async fn unknown_api_paths_need_the_token_too() {
         server.addr,
         "GET",
         "/api/nope",
-        &[("Authorization", "Bearer secret")],
+        &[("Authorization", "Bearer s3cret-0123456789")],
         b"",
     )
     .await;

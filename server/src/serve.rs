@@ -1,14 +1,16 @@
 //! `botlab serve`: the whole robot — link, runtime, API and dashboard — until SIGINT/SIGTERM,
 //! which stops the motors before anything else.
 
-use crate::api::{self, AppState};
+mod listener;
+
+use crate::api::{self, AppState, Hosts};
 use crate::config::RobotConfig;
 use crate::files::read_world;
 use crate::runtime::link::Link;
 use crate::runtime::serial_link::SerialLink;
 use crate::runtime::sim_link::SimLink;
 use crate::runtime::Runtime;
-use anyhow::{ensure, Context, Result};
+use anyhow::{bail, ensure, Context, Result};
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -48,6 +50,28 @@ pub fn run(args: ServeArgs) -> Result<bool> {
     runtime.block_on(serve(args))
 }
 
+/// The shortest token: shorter ones are guessed too easily.
+const MIN_TOKEN_LEN: usize = 16;
+
+/// Refuses a token that guards little (empty or short) or that a `?token=` query cannot carry
+/// as it is (the server compares it without URL-decoding).
+fn check_token(token: &str) -> Result<()> {
+    if token.len() < MIN_TOKEN_LEN {
+        bail!(
+            "--token must be at least {MIN_TOKEN_LEN} characters (it has {}); leave it out on a \
+             network address to have one generated",
+            token.chars().count()
+        );
+    }
+    if let Some(c) = token
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || "-._~".contains(*c)))
+    {
+        bail!("--token may hold only letters, digits and - . _ ~ (it has {c:?})");
+    }
+    Ok(())
+}
+
 fn random_token() -> String {
     use rand::Rng;
     let mut rng = rand::rng();
@@ -57,6 +81,9 @@ fn random_token() -> String {
 }
 
 async fn serve(args: ServeArgs) -> Result<bool> {
+    if let Some(token) = &args.token {
+        check_token(token)?;
+    }
     let file_config = match &args.config {
         Some(path) => RobotConfig::load(path)?,
         None => RobotConfig::default(),
@@ -91,6 +118,11 @@ async fn serve(args: ServeArgs) -> Result<bool> {
     let state = Arc::new(AppState {
         runtime,
         token: token.clone(),
+        hosts: if args.bind.ip().is_loopback() {
+            Hosts::Loopback
+        } else {
+            Hosts::Any
+        },
         web_dir: args.web_dir,
         config: Mutex::new(file_config),
         config_path: args.config,
@@ -104,14 +136,12 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         out.flush()?;
     }
     let shutdown_state = Arc::clone(&state);
-    axum::serve(listener, api::router(Arc::clone(&state)))
-        .with_graceful_shutdown(async move {
-            stop_signal().await;
-            // Motors first, then the connections.
-            shutdown_state.runtime.shutdown().await;
-        })
-        .await
-        .context("the server failed")?;
+    listener::serve(listener, api::router(Arc::clone(&state)), async move {
+        stop_signal().await;
+        // Motors first, then the connections.
+        shutdown_state.runtime.shutdown().await;
+    })
+    .await;
     state.runtime.shutdown().await;
     Ok(true)
 }

@@ -78,6 +78,26 @@ impl Server {
         self.child.id()
     }
 
+    /// How many file descriptors the server has open (its connections among them).
+    pub fn open_fds(&self) -> usize {
+        std::fs::read_dir(format!("/proc/{}/fd", self.pid()))
+            .map(|d| d.count())
+            .unwrap_or_else(|e| panic!("cannot list the server's descriptors: {e}"))
+    }
+
+    /// The server's resident memory, MiB.
+    pub fn rss_mib(&self) -> f64 {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.pid()))
+            .unwrap_or_else(|e| panic!("cannot read the server's status: {e}"));
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("VmRSS:"))
+            .and_then(|v| v.split_whitespace().next())
+            .and_then(|kb| kb.parse::<f64>().ok())
+            .map(|kb| kb / 1024.0)
+            .expect("a VmRSS line")
+    }
+
     /// Waits up to `limit` for the process to exit.
     pub fn wait_timeout(&mut self, limit: Duration) -> Option<ExitStatus> {
         let deadline = Instant::now() + limit;
@@ -210,6 +230,36 @@ impl Server {
     }
 }
 
+/// `botlab serve ARGS` that is expected to refuse to start: its exit status and its stderr.
+pub fn serve_refused(args: &[&str]) -> (ExitStatus, String) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_botlab"))
+        .arg("serve")
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("botlab starts");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("try_wait") {
+            break status;
+        }
+        if Instant::now() >= deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("botlab serve {args:?} was still running after 10 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        use std::io::Read;
+        let _ = e.read_to_string(&mut stderr);
+    }
+    (status, stderr)
+}
+
 /// A child's stdout, line by line, read on a thread of its own.
 pub fn stdout_lines(child: &mut Child) -> Receiver<String> {
     let stdout = child.stdout.take().expect("stdout is piped");
@@ -307,8 +357,12 @@ pub async fn http(
 ) -> Reply {
     let exchange = async {
         let mut stream = TcpStream::connect(addr).await.expect("connects");
-        let mut head =
-            format!("{method} {target} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
+        // A caller's own Host replaces the default one.
+        let mut head = if headers.iter().any(|(k, _)| k.eq_ignore_ascii_case("host")) {
+            format!("{method} {target} HTTP/1.1\r\nConnection: close\r\n")
+        } else {
+            format!("{method} {target} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n")
+        };
         for (k, v) in headers {
             head.push_str(&format!("{k}: {v}\r\n"));
         }
@@ -480,6 +534,17 @@ pub struct WsClient {
 impl WsClient {
     /// Connects to `ws://addr{path}`.
     pub fn connect(addr: SocketAddr, path: &str) -> Result<WsClient, WsRefused> {
+        WsClient::connect_with(addr, path, &[])
+    }
+
+    /// Connects to `ws://addr{path}` with extra handshake headers (`Origin`, `Host`).
+    pub fn connect_with(
+        addr: SocketAddr,
+        path: &str,
+        headers: &[(&str, &str)],
+    ) -> Result<WsClient, WsRefused> {
+        use tungstenite::client::IntoClientRequest;
+        use tungstenite::http::{HeaderName, HeaderValue};
         tokio::task::block_in_place(|| {
             let stream =
                 std::net::TcpStream::connect(addr).map_err(|e| WsRefused::Other(e.to_string()))?;
@@ -487,7 +552,18 @@ impl WsClient {
                 .set_read_timeout(Some(Duration::from_secs(10)))
                 .map_err(|e| WsRefused::Other(e.to_string()))?;
             let url = format!("ws://{addr}{path}");
-            match tungstenite::client(url.as_str(), stream) {
+            let mut request = url
+                .as_str()
+                .into_client_request()
+                .map_err(|e| WsRefused::Other(e.to_string()))?;
+            for (k, v) in headers {
+                let name = HeaderName::from_bytes(k.as_bytes())
+                    .map_err(|e| WsRefused::Other(e.to_string()))?;
+                let value =
+                    HeaderValue::from_str(v).map_err(|e| WsRefused::Other(e.to_string()))?;
+                request.headers_mut().insert(name, value);
+            }
+            match tungstenite::client(request, stream) {
                 Ok((ws, _)) => Ok(WsClient { ws }),
                 Err(tungstenite::HandshakeError::Failure(tungstenite::Error::Http(r))) => {
                     Err(WsRefused::Status(r.status().as_u16()))
@@ -531,6 +607,37 @@ impl WsClient {
                 Err(e) => panic!("the WebSocket failed: {e}"),
             }
         })
+    }
+
+    /// Reads until the server closes: its close code, or `None` if the connection ended
+    /// without a close frame or stayed open for `limit`.
+    pub fn close_code(&mut self, limit: Duration) -> Option<u16> {
+        let deadline = Instant::now() + limit;
+        tokio::task::block_in_place(|| loop {
+            let left = deadline.checked_duration_since(Instant::now())?;
+            if left.is_zero() {
+                return None;
+            }
+            self.ws
+                .get_mut()
+                .set_read_timeout(Some(left))
+                .expect("set_read_timeout");
+            match self.ws.read() {
+                Ok(Message::Close(frame)) => return frame.map(|f| u16::from(f.code)),
+                Ok(_) => {}
+                Err(tungstenite::Error::Io(e))
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) => {}
+                Err(_) => return None,
+            }
+        })
+    }
+
+    /// Sends a text message; `false` if the connection is gone.
+    pub fn try_send_text(&mut self, text: &str) -> bool {
+        tokio::task::block_in_place(|| self.ws.send(Message::text(text.to_string())).is_ok())
     }
 
     /// Sends a text message.

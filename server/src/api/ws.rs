@@ -3,7 +3,7 @@
 
 use super::{codec, ApiError, AppState};
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
-use axum::extract::ws::{Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
+use axum::extract::ws::{close_code, CloseFrame, Message, Utf8Bytes, WebSocket, WebSocketUpgrade};
 use axum::extract::State;
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
@@ -12,10 +12,16 @@ use std::collections::HashSet;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::time::{interval, MissedTickBehavior};
+use tokio_tungstenite::tungstenite;
 
 /// The map goes out at most this often: SLAM changes some cells with every scan (8 Hz), and the
 /// course's bridge polls at 4 Hz too.
 const MAP_PERIOD: Duration = Duration::from_millis(250);
+
+/// Largest client message or frame, bytes: a subscription is well under 1 KiB, and the
+/// WebSocket library's default (64 MiB, fragments pinned until complete) lets each client hold
+/// that much of the server's memory.
+const MAX_MESSAGE: usize = 64 * 1024;
 
 /// Streams a client can ask for; all by default.
 const STREAMS: [&str; 9] = [
@@ -42,7 +48,10 @@ pub async fn upgrade(
     State(state): State<Arc<AppState>>,
 ) -> Response {
     match ws {
-        Ok(ws) => ws.on_upgrade(move |socket| client(socket, state)),
+        Ok(ws) => ws
+            .max_message_size(MAX_MESSAGE)
+            .max_frame_size(MAX_MESSAGE)
+            .on_upgrade(move |socket| client(socket, state)),
         Err(r) => ApiError::new(r.status(), "websocket_expected", r.body_text()).into_response(),
     }
 }
@@ -52,6 +61,22 @@ async fn send_json(socket: &mut WebSocket, value: serde_json::Value) -> bool {
         .send(Message::Text(Utf8Bytes::from(value.to_string())))
         .await
         .is_ok()
+}
+
+/// Tells a client whose message was over [`MAX_MESSAGE`] why it is closed (1009, message too
+/// big); other failures end the socket without a word.
+async fn close_after(socket: &mut WebSocket, error: axum::Error) {
+    let too_big = error
+        .into_inner()
+        .downcast::<tungstenite::Error>()
+        .is_ok_and(|e| matches!(*e, tungstenite::Error::Capacity(_)));
+    if too_big {
+        let frame = CloseFrame {
+            code: close_code::SIZE,
+            reason: Utf8Bytes::from_static("messages are limited to 64 KiB"),
+        };
+        let _ = socket.send(Message::Close(Some(frame))).await;
+    }
 }
 
 async fn client(mut socket: WebSocket, state: Arc<AppState>) {
@@ -164,7 +189,11 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
                         Err(e) => send_json(&mut socket, json!({"type": "error", "error": {"code": "invalid_message", "message": e.to_string()}})).await,
                     }
                 }
-                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Err(e)) => {
+                    close_after(&mut socket, e).await;
+                    break;
+                }
+                Some(Ok(Message::Close(_))) | None => break,
                 Some(Ok(_)) => true,
             },
         };

@@ -6,7 +6,7 @@ import { after, before, describe, it } from 'node:test';
 import assert from 'node:assert/strict';
 import { launchBrowser, openDashboard, screenshot, startServer, waitForText } from './harness.mjs';
 
-const TOKEN = 'e2e-s3cret';
+const TOKEN = 'e2e-s3cret-0123456789';
 
 /** @type {import('./harness.mjs').Server} */
 let server;
