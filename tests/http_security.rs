@@ -143,11 +143,12 @@ async fn past_256_connections_the_oldest_that_sent_no_request_make_room() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_estop_answers_within_a_second_under_1000_half_open_connections() {
-    let server = start();
+async fn the_estop_answers_within_a_second_under_1100_half_open_connections_and_1024_files() {
+    // A service's default descriptor limit: without a cap, 1100 connections exhaust it.
+    let server = Server::with_fd_limit(1024, &["--bind", "127.0.0.1:0", "--speed", "1"]);
     server.ready().await;
     let rss_before = server.rss_mib();
-    let _streams = half_open(&server, 1000).await;
+    let _streams = half_open(&server, 1100).await;
     let mut latencies = Vec::new();
     for _ in 0..20 {
         latencies.push(estop_latency(&server).await);
@@ -156,11 +157,29 @@ async fn the_estop_answers_within_a_second_under_1000_half_open_connections() {
     latencies.sort();
     let (median, p99) = (percentile(&latencies, 0.5), percentile(&latencies, 0.99));
     eprintln!(
-        "e-stop under 1000 half-open connections: median {median:?}, p99 {p99:?}; RSS {rss_before:.1} → {:.1} MiB",
+        "e-stop under 1100 half-open connections: median {median:?}, p99 {p99:?}; RSS {rss_before:.1} → {:.1} MiB",
         server.rss_mib()
     );
     assert!(p99 < secs(1.0), "e-stop latency p99 {p99:?}");
     assert_eq!(server.status().await["estop"], true);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_stops_the_server_within_5_s_with_half_sent_requests_open() {
+    let mut server = start();
+    server.ready().await;
+    let _streams = half_open(&server, 20).await;
+    let _ws = server.ws();
+    let status = std::process::Command::new("kill")
+        .arg("-TERM")
+        .arg(server.pid().to_string())
+        .status()
+        .expect("kill runs");
+    assert!(status.success());
+    let exit = server
+        .wait_timeout(secs(5.0))
+        .expect("the server exited within 5 s of SIGTERM");
+    assert!(exit.success(), "exit status {exit:?}");
 }
 
 // ---------------------------------------------------------------------------------------------

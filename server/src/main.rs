@@ -183,6 +183,10 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Load a running server (or a `botlab serve` child) with half-open requests, a WebSocket
+    /// crowd, a request flood and oversized bodies and messages; the e-stop's latency and the
+    /// server's memory throughout.
+    LoadTest(cli::load_test::LoadTestCli),
     /// The serial link end to end: `serve --serial --lidar` on an `emulate` child; command
     /// latency to the Pico's tick, telemetry throughput at 220 Hz, the server's CPU.
     LinkBench {
@@ -391,6 +395,7 @@ fn main() -> ExitCode {
             seconds,
             json,
         } => cli::ws_bench::run(clients, seconds, json),
+        Command::LoadTest(cli) => cli::load_test::run(cli),
         Command::LinkBench { seconds, json } => cli::link_bench::run(seconds, json),
         Command::AstarTest { dir, repeats, json } => cli::astar_test::run(&dir, repeats, json),
         Command::Movingai { map, scen, json } => cli::movingai::run(&map, &scen, json),

@@ -101,9 +101,8 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         (None, true) => None,
         (None, false) => Some(random_token()),
     };
-    let listener = tokio::net::TcpListener::bind(args.bind)
-        .await
-        .with_context(|| format!("cannot listen on {}", args.bind))?;
+    let listener =
+        listener::bind(args.bind).with_context(|| format!("cannot listen on {}", args.bind))?;
     let addr = listener.local_addr()?;
     let link: Box<dyn Link> = match args.robot {
         Some((pico, lidar)) => Box::new(SerialLink::start(pico, lidar)),

@@ -30,9 +30,24 @@ impl Server {
 
     /// `botlab serve ARGS`; waits for the address line (and the token line if one follows).
     pub fn with_args(args: &[&str]) -> Server {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_botlab"))
-            .arg("serve")
-            .args(args)
+        let mut command = Command::new(env!("CARGO_BIN_EXE_botlab"));
+        command.arg("serve").args(args);
+        Server::spawn(command)
+    }
+
+    /// `botlab serve ARGS` with at most `fds` open files, as a service gets by default (1024).
+    pub fn with_fd_limit(fds: u32, args: &[&str]) -> Server {
+        let mut command = Command::new("sh");
+        command
+            .arg("-c")
+            .arg(format!("ulimit -n {fds} && exec \"$0\" serve \"$@\""))
+            .arg(env!("CARGO_BIN_EXE_botlab"))
+            .args(args);
+        Server::spawn(command)
+    }
+
+    fn spawn(mut command: Command) -> Server {
+        let mut child = command
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())

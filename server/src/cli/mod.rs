@@ -5,6 +5,7 @@ pub mod calibrate;
 pub mod emulate;
 pub mod explore;
 pub mod link_bench;
+pub mod load_test;
 pub mod movingai;
 pub mod odometry_test;
 pub mod pf_bench;

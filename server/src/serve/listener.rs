@@ -9,12 +9,13 @@ use hyper_util::service::TowerToHyperService;
 use std::collections::BTreeMap;
 use std::future::Future;
 use std::io::{self, IoSlice};
+use std::net::SocketAddr;
 use std::pin::{pin, Pin};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::task::{Context, Poll};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::{TcpListener, TcpSocket, TcpStream};
 use tokio::sync::{oneshot, watch, OwnedSemaphorePermit, Semaphore};
 use tower::ServiceExt;
 
@@ -26,6 +27,14 @@ pub const HEADER_TIMEOUT: Duration = Duration::from_secs(10);
 pub const MAX_CONNECTIONS: usize = 256;
 /// How long a stop waits for the requests in flight.
 const DRAIN_TIMEOUT: Duration = Duration::from_secs(3);
+/// How long a new connection may take to deliver its request head before it can be closed to
+/// make room: a client's head comes with its first packets, but a busy server may take a while
+/// to read it.
+const MIN_SILENT: Duration = Duration::from_millis(50);
+
+/// A connection's slot, shared with [`Silent`] until the connection sends a request, so that
+/// closing it to make room hands its slot to the newcomer at once.
+type Slot = Arc<Mutex<Option<OwnedSemaphorePermit>>>;
 
 /// Connections that have not sent a request yet, oldest first. At the cap the oldest of them is
 /// closed to make room, so clients that never send a request cannot lock out one that does
@@ -33,17 +42,34 @@ const DRAIN_TIMEOUT: Duration = Duration::from_secs(3);
 #[derive(Default)]
 struct Silent {
     next_id: u64,
-    waiting: BTreeMap<u64, oneshot::Sender<()>>,
+    waiting: BTreeMap<u64, Waiting>,
+}
+
+struct Waiting {
+    since: Instant,
+    slot: Slot,
+    close: oneshot::Sender<()>,
+}
+
+/// What [`Silent::evict_oldest`] did.
+enum Eviction {
+    /// Closed the oldest: its slot.
+    Closed(OwnedSemaphorePermit),
+    /// The oldest is too young: try again then.
+    NotBefore(Instant),
+    /// Every connection has sent a request.
+    NoneWaiting,
 }
 
 impl Silent {
     /// A new connection: its id, and what tells it to close.
-    fn add(&mut self) -> (u64, oneshot::Receiver<()>) {
+    fn add(&mut self, slot: Slot) -> (u64, oneshot::Receiver<()>) {
         let id = self.next_id;
         self.next_id += 1;
-        let (tx, rx) = oneshot::channel();
-        self.waiting.insert(id, tx);
-        (id, rx)
+        let (close, closed) = oneshot::channel();
+        let since = Instant::now();
+        self.waiting.insert(id, Waiting { since, slot, close });
+        (id, closed)
     }
 
     /// The connection sent a request, or closed.
@@ -51,14 +77,33 @@ impl Silent {
         self.waiting.remove(&id);
     }
 
-    /// Closes the oldest connection that has sent nothing; `false` if there is none.
-    fn evict_oldest(&mut self) -> bool {
-        while let Some((_, tx)) = self.waiting.pop_first() {
-            if tx.send(()).is_ok() {
-                return true;
+    /// Closes every connection that has sent nothing: nothing of theirs is in flight.
+    fn close_all(&mut self) {
+        for (_, waiting) in std::mem::take(&mut self.waiting) {
+            let _ = waiting.close.send(());
+        }
+    }
+
+    /// Closes the oldest connection that has sent nothing for [`MIN_SILENT`].
+    fn evict_oldest(&mut self, now: Instant) -> Eviction {
+        while let Some(entry) = self.waiting.first_entry() {
+            let evictable = entry.get().since + MIN_SILENT;
+            if evictable > now {
+                return Eviction::NotBefore(evictable);
+            }
+            let oldest = entry.remove();
+            let slot = oldest
+                .slot
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .take();
+            // Closed already if its task is gone; its slot is taken all the same.
+            let _ = oldest.close.send(());
+            if let Some(slot) = slot {
+                return Eviction::Closed(slot);
             }
         }
-        false
+        Eviction::NoneWaiting
     }
 }
 
@@ -70,7 +115,7 @@ fn lock(silent: &Mutex<Silent>) -> MutexGuard<'_, Silent> {
 /// WebSocket has handed the socket on.
 struct Counted {
     stream: TcpStream,
-    _slot: OwnedSemaphorePermit,
+    _slot: Slot,
 }
 
 impl AsyncRead for Counted {
@@ -113,6 +158,25 @@ impl AsyncWrite for Counted {
     }
 }
 
+/// Connections the kernel queues before they are accepted (Linux caps it at `somaxconn`): a
+/// flood of connects then waits its turn with the e-stop's instead of dropping it for a 1 s
+/// SYN retry.
+const BACKLOG: u32 = 4096;
+
+/// Listens on `addr` with a [`BACKLOG`]-deep queue.
+pub fn bind(addr: SocketAddr) -> io::Result<TcpListener> {
+    let socket = if addr.is_ipv4() {
+        TcpSocket::new_v4()?
+    } else {
+        TcpSocket::new_v6()?
+    };
+    // As std's and tokio's listeners do: a restarted server can bind at once.
+    #[cfg(unix)]
+    socket.set_reuseaddr(true)?;
+    socket.bind(addr)?;
+    socket.listen(BACKLOG)
+}
+
 /// Errors of one connection, not of the listener: accept the next one at once.
 fn is_connection_error(e: &io::Error) -> bool {
     matches!(
@@ -151,20 +215,25 @@ pub async fn serve(listener: TcpListener, router: Router, stop: impl Future<Outp
             },
             () = &mut stop => break,
         };
-        let slot = match Arc::clone(&slots).try_acquire_owned() {
-            Ok(slot) => slot,
-            Err(_) => {
-                lock(&silent).evict_oldest();
-                tokio::select! {
-                    slot = Arc::clone(&slots).acquire_owned() => match slot {
-                        Ok(slot) => slot,
-                        Err(_) => break,
-                    },
-                    () = &mut stop => break,
-                }
+        let slot = loop {
+            if let Ok(slot) = Arc::clone(&slots).try_acquire_owned() {
+                break Some(slot);
+            }
+            let now = Instant::now();
+            let retry = match lock(&silent).evict_oldest(now) {
+                Eviction::Closed(slot) => break Some(slot),
+                Eviction::NotBefore(at) => Some(at),
+                Eviction::NoneWaiting => None,
+            };
+            tokio::select! {
+                slot = Arc::clone(&slots).acquire_owned() => break slot.ok(),
+                () = tokio::time::sleep_until(retry.unwrap_or(now).into()), if retry.is_some() => {}
+                () = &mut stop => break None,
             }
         };
-        let (id, evicted) = lock(&silent).add();
+        let Some(slot) = slot else { break };
+        let slot = Arc::new(Mutex::new(Some(slot)));
+        let (id, evicted) = lock(&silent).add(Arc::clone(&slot));
         let seen = Arc::clone(&silent);
         let service = router.clone().map_request(move |req| {
             lock(&seen).remove(id);
@@ -196,8 +265,9 @@ pub async fn serve(listener: TcpListener, router: Router, stop: impl Future<Outp
         });
     }
     drop(listener);
+    lock(&silent).close_all();
     let _ = finish.send(());
     drop(open_rx);
-    // Connections still waiting for a request head would hold the stop until their timeout.
+    // A request whose body is still arriving would hold the stop until its 30 s timeout.
     let _ = tokio::time::timeout(DRAIN_TIMEOUT, open.closed()).await;
 }
