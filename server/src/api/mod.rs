@@ -1,5 +1,8 @@
 //! The HTTP API: REST endpoints, the WebSocket streams and the dashboard's files, over the
-//! runtime. Errors have one shape: `{"error":{"code":..,"message":..}}`.
+//! runtime. Errors have one shape: `{"error":{"code":..,"message":..}}`. A request meets, from
+//! the outside in: the `Host` check (loopback binds), the refusal of other origins' pages, the
+//! token, the request timeout, then its route's content types and body limit (docs/api.md,
+//! "Limits" and "Other web pages").
 
 mod codec;
 mod files;

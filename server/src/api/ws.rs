@@ -75,7 +75,9 @@ async fn close_after(socket: &mut WebSocket, error: axum::Error) {
             code: close_code::SIZE,
             reason: Utf8Bytes::from_static("messages are limited to 64 KiB"),
         };
-        let _ = socket.send(Message::Close(Some(frame))).await;
+        // A client that does not read either is not waited for.
+        let close = socket.send(Message::Close(Some(frame)));
+        let _ = tokio::time::timeout(Duration::from_secs(1), close).await;
     }
 }
 
