@@ -1,7 +1,9 @@
 //! `botlab serve`: the whole robot — link, runtime, API and dashboard — until SIGINT/SIGTERM,
 //! which stops the motors before anything else.
 
-use crate::api::{self, AppState};
+mod listener;
+
+use crate::api::{self, AppState, Hosts};
 use crate::config::RobotConfig;
 use crate::files::read_world;
 use crate::runtime::link::Link;
@@ -48,6 +50,28 @@ pub fn run(args: ServeArgs) -> Result<bool> {
     runtime.block_on(serve(args))
 }
 
+/// The shortest token: shorter ones are guessed too easily.
+const MIN_TOKEN_LEN: usize = 16;
+
+/// Refuses a token that guards little (empty or short) or that a `?token=` query cannot carry
+/// as it is (the server compares it without URL-decoding).
+fn check_token(token: &str) -> Result<()> {
+    if token.len() < MIN_TOKEN_LEN {
+        bail!(
+            "--token must be at least {MIN_TOKEN_LEN} characters (it has {}); leave it out on a \
+             network address to have one generated",
+            token.chars().count()
+        );
+    }
+    if let Some(c) = token
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || "-._~".contains(*c)))
+    {
+        bail!("--token may hold only letters, digits and - . _ ~ (it has {c:?})");
+    }
+    Ok(())
+}
+
 fn random_token() -> String {
     use rand::Rng;
     let mut rng = rand::rng();
@@ -57,6 +81,9 @@ fn random_token() -> String {
 }
 
 async fn serve(args: ServeArgs) -> Result<bool> {
+    if let Some(token) = &args.token {
+        check_token(token)?;
+    }
     let file_config = match &args.config {
         Some(path) => RobotConfig::load(path)?,
         None => RobotConfig::default(),
@@ -74,9 +101,8 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         (None, true) => None,
         (None, false) => Some(random_token()),
     };
-    let listener = tokio::net::TcpListener::bind(args.bind)
-        .await
-        .with_context(|| format!("cannot listen on {}", args.bind))?;
+    let listener =
+        listener::bind(args.bind).with_context(|| format!("cannot listen on {}", args.bind))?;
     let addr = listener.local_addr()?;
     let link: Box<dyn Link> = match args.robot {
         Some((pico, lidar)) => Box::new(SerialLink::start(pico, lidar)),
@@ -91,6 +117,11 @@ async fn serve(args: ServeArgs) -> Result<bool> {
     let state = Arc::new(AppState {
         runtime,
         token: token.clone(),
+        hosts: if args.bind.ip().is_loopback() {
+            Hosts::Loopback
+        } else {
+            Hosts::Any
+        },
         web_dir: args.web_dir,
         config: Mutex::new(file_config),
         config_path: args.config,
@@ -116,20 +147,18 @@ async fn until_stopped(
 ) -> Result<()> {
     let shutdown_state = Arc::clone(&state);
     let (failure_tx, failure_rx) = tokio::sync::oneshot::channel();
-    axum::serve(listener, api::router(Arc::clone(&state)))
-        .with_graceful_shutdown(async move {
-            tokio::select! {
-                () = stop => tracing::info!("stopping: motors first, then the connections"),
-                // A server whose robot loop is gone would answer as if all were well.
-                why = shutdown_state.runtime.failed() => {
-                    let _ = failure_tx.send(why);
-                }
+    listener::serve(listener, api::router(Arc::clone(&state)), async move {
+        tokio::select! {
+            () = stop => tracing::info!("stopping: motors first, then the connections"),
+            // A server whose robot loop is gone would answer as if all were well.
+            why = shutdown_state.runtime.failed() => {
+                let _ = failure_tx.send(why);
             }
-            // Motors first, then the connections.
-            shutdown_state.runtime.shutdown().await;
-        })
-        .await
-        .context("the server failed")?;
+        }
+        // Motors first, then the connections.
+        shutdown_state.runtime.shutdown().await;
+    })
+    .await;
     state.runtime.shutdown().await;
     if let Ok(why) = failure_rx.await {
         bail!("{why}");
@@ -170,6 +199,7 @@ mod tests {
         Arc::new(AppState {
             runtime,
             token: None,
+            hosts: Hosts::Loopback,
             web_dir: None,
             config: Mutex::new(RobotConfig::default()),
             config_path: None,
