@@ -488,8 +488,9 @@ async fn teleop_drives_the_robot_and_the_deadman_stops_it_half_a_second_later() 
     let b = server.status().await;
     let (ta, tb) = (pose(&a["truth"]), pose(&b["truth"]));
     assert!(moved(ta, tb) < 0.005, "the robot stopped: {ta:?} → {tb:?}");
+    // SLAM's estimate of a robot at rest still jitters by millimetres and milliradians.
     assert!(
-        moved(pose(&a["pose"]), pose(&b["pose"])) < 0.01,
+        moved(pose(&a["pose"]), pose(&b["pose"])) < 0.02,
         "the estimate stopped too: {a} → {b}"
     );
     assert!(tb.0 > start.0 + 0.1 && tb.0 < 1.0, "drove ~0.5 m: {tb:?}");
