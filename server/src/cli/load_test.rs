@@ -4,14 +4,12 @@
 //! e-stop is timed and the server's memory is sampled. Without `--addr` it starts its own
 //! `botlab serve` child on loopback.
 
-use super::ChildGuard;
-use anyhow::{bail, ensure, Context, Result};
+use super::start_server;
+use anyhow::{ensure, Context, Result};
 use futures_util::{SinkExt, StreamExt};
 use robot_core::eval::Summary;
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
@@ -403,26 +401,6 @@ fn find_pid(port: u16) -> Option<u32> {
             .any(|link| inodes.iter().any(|i| link.as_os_str() == i.as_str()))
             .then_some(pid)
     })
-}
-
-/// Starts `botlab serve` on a free loopback port; the child, its address and its process id.
-fn start_server() -> Result<(ChildGuard, String, u32)> {
-    let exe = std::env::current_exe().context("cannot find the botlab binary")?;
-    let mut child = Command::new(exe)
-        .args(["serve", "--bind", "127.0.0.1:0"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .context("cannot start botlab serve")?;
-    let stdout = child.stdout.take().context("no stdout")?;
-    let pid = child.id();
-    let guard = ChildGuard(child);
-    let mut first = String::new();
-    BufReader::new(stdout).read_line(&mut first)?;
-    let Some(addr) = first.trim().strip_prefix("listening on http://") else {
-        bail!("unexpected first line from the server: {first:?}");
-    };
-    Ok((guard, addr.to_string(), pid))
 }
 
 /// Runs the load test; `Ok(false)` if the e-stop ever failed to answer.

@@ -26,6 +26,29 @@ impl Drop for ChildGuard {
     }
 }
 
+/// Starts `botlab serve` on a free loopback port; the child, its address and its process id.
+pub fn start_server() -> anyhow::Result<(ChildGuard, String, u32)> {
+    use anyhow::Context;
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let exe = std::env::current_exe().context("cannot find the botlab binary")?;
+    let mut child = Command::new(exe)
+        .args(["serve", "--bind", "127.0.0.1:0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("cannot start botlab serve")?;
+    let stdout = child.stdout.take().context("no stdout")?;
+    let pid = child.id();
+    let guard = ChildGuard(child);
+    let mut first = String::new();
+    BufReader::new(stdout).read_line(&mut first)?;
+    let Some(addr) = first.trim().strip_prefix("listening on http://") else {
+        anyhow::bail!("unexpected first line from the server: {first:?}");
+    };
+    Ok((guard, addr.to_string(), pid))
+}
+
 /// CPU seconds (user + system) of a process, from /proc.
 pub fn cpu_seconds(pid: u32) -> anyhow::Result<f64> {
     use anyhow::Context;

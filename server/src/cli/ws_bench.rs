@@ -4,13 +4,11 @@
 //! stream's bytes per client — against the course's bridge, which sends the whole map as base64
 //! JSON every 250 ms.
 
-use super::{cpu_seconds, http_request, ChildGuard};
-use anyhow::{bail, Context, Result};
+use super::{cpu_seconds, http_request, start_server};
+use anyhow::{Context, Result};
 use futures_util::StreamExt;
 use robot_core::eval::Summary;
 use serde::Serialize;
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio_tungstenite::tungstenite::Message;
@@ -116,25 +114,7 @@ pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
         seconds.is_finite() && (1.0..=600.0).contains(&seconds),
         "--seconds must be 1…600"
     );
-    let exe = std::env::current_exe().context("cannot find the botlab binary")?;
-    let mut child = Command::new(exe)
-        .args(["serve", "--bind", "127.0.0.1:0"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .context("cannot start botlab serve")?;
-    let stdout = child.stdout.take().context("no stdout")?;
-    let pid = child.id();
-    let _guard = ChildGuard(child);
-    let mut first = String::new();
-    BufReader::new(stdout).read_line(&mut first)?;
-    let Some(addr) = first
-        .trim()
-        .strip_prefix("listening on http://")
-        .map(str::to_string)
-    else {
-        bail!("unexpected first line from the server: {first:?}");
-    };
+    let (_guard, addr, pid) = start_server()?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
