@@ -3,8 +3,8 @@
 
 mod codec;
 mod files;
-mod rest;
-mod ws;
+pub mod rest;
+pub mod ws;
 
 use crate::config::RobotConfig;
 use crate::runtime::{ErrorKind, Runtime, RuntimeError};

@@ -37,6 +37,7 @@ pub async fn status(State(s): Shared) -> Json<Status> {
     Json(s.runtime.streams.status.borrow().clone())
 }
 
+/// `POST /api/goal`'s body (public for the fuzz targets, as are the other bodies).
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GoalBody {
@@ -77,6 +78,7 @@ pub async fn exploration_stop(State(s): Shared) -> Result<Json<Value>, ApiError>
     Ok(ok())
 }
 
+/// `POST /api/teleop`'s body.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TeleopBody {
@@ -253,6 +255,7 @@ pub async fn put_map(
     ))
 }
 
+/// `POST /api/localization`'s body.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LocalizationBody {
@@ -287,6 +290,7 @@ pub async fn localization(
     Ok(ok())
 }
 
+/// `PUT /api/slam/mode`'s body.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SlamModeBody {

@@ -30,9 +30,10 @@ const STREAMS: [&str; 9] = [
     "frontiers",
 ];
 
+/// A client's message: the streams it wants (public for the fuzz targets).
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
-struct Subscribe {
+pub struct Subscribe {
     subscribe: Vec<String>,
 }
 
