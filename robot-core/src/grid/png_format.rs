@@ -16,6 +16,9 @@ pub enum PngReadError {
     /// Not a PNG, or a corrupt one.
     #[error("not a readable PNG: {0}")]
     Decode(#[from] png::DecodingError),
+    /// A palette (`PLTE`) that is not whole RGB entries, which the PNG spec forbids.
+    #[error("the palette has {0} bytes, not a whole number of RGB entries")]
+    Palette(usize),
     /// A pixel format other than 8-bit grey, grey+alpha, RGB or RGBA.
     #[error("unsupported PNG pixel format {0:?} at {1:?} (use 8-bit grey or RGB)")]
     Format(png::ColorType, png::BitDepth),
@@ -63,6 +66,12 @@ impl OccupancyGrid {
         let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
         decoder.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
         let mut reader = decoder.read_info()?;
+        // png 0.18.1 panics expanding such a palette (image-rs/image-png#694): refuse it first.
+        if let Some(len) = reader.info().palette.as_ref().map(|p| p.len()) {
+            if len % 3 != 0 {
+                return Err(PngReadError::Palette(len));
+            }
+        }
         let (width, height) = (reader.info().width as usize, reader.info().height as usize);
         // Check the size before allocating the frame buffer.
         let mut grid = OccupancyGrid::new(width, height, resolution_m, origin)?;
@@ -102,6 +111,9 @@ impl OccupancyGrid {
 mod tests {
     use crate::geometry::Point2;
     use crate::grid::{Cell, OccupancyGrid};
+    use flate2::write::ZlibEncoder;
+    use flate2::Compression;
+    use std::io::Write;
 
     #[test]
     fn png_has_grid_size_and_three_levels_with_north_up() {
@@ -131,6 +143,36 @@ mod tests {
         )
         .expect("decodes");
         assert_eq!(back.cells(), grid.cells());
+    }
+
+    /// Appends a PNG chunk: length, type, data, CRC.
+    fn chunk(png: &mut Vec<u8>, kind: &[u8; 4], data: &[u8]) {
+        let mut crc = flate2::Crc::new();
+        crc.update(kind);
+        crc.update(data);
+        png.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        png.extend_from_slice(kind);
+        png.extend_from_slice(data);
+        png.extend_from_slice(&crc.sum().to_be_bytes());
+    }
+
+    #[test]
+    fn a_palette_of_partial_rgb_entries_is_refused_rather_than_panicking() {
+        // fuzz/run map_png's finding: an indexed PNG (here 2×2) whose PLTE chunk is four RGB
+        // entries and one byte.
+        let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+        chunk(&mut png, b"IHDR", &[0, 0, 0, 2, 0, 0, 0, 2, 8, 3, 0, 0, 0]);
+        let palette = [0, 0, 0, 26, 255, 255, 128, 128, 128, 68, 200, 131, 154];
+        chunk(&mut png, b"PLTE", &palette);
+        let mut rows = ZlibEncoder::new(Vec::new(), Compression::default());
+        rows.write_all(&[0, 0, 1, 0, 2, 3]).expect("in memory");
+        chunk(&mut png, b"IDAT", &rows.finish().expect("in memory"));
+        chunk(&mut png, b"IEND", &[]);
+        let err = OccupancyGrid::from_png(&png, 0.05, Point2::default());
+        assert!(
+            matches!(err, Err(super::PngReadError::Palette(13))),
+            "{err:?}"
+        );
     }
 
     #[test]
