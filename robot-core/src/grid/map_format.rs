@@ -121,7 +121,9 @@ impl OccupancyGrid {
         let (width, height) = (width as usize, height as usize);
         debug_assert!(width * height <= MAX_CELLS);
 
-        let mut cells = Vec::with_capacity(width * height);
+        // Each cell takes at least two bytes of text: a header cannot reserve more than the
+        // text could fill.
+        let mut cells = Vec::with_capacity((width * height).min(text.len() / 2));
         for row in 0..height {
             let (line_no, line) = lines.next().ok_or(err(
                 row + 2,

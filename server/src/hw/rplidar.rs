@@ -272,6 +272,9 @@ pub struct ScanStats {
     pub bad_nodes: u64,
     /// Rotations completed.
     pub rotations: u64,
+    /// Rotations dropped for holding more than [`MAX_ROTATION_NODES`] nodes: the angle never
+    /// wrapped round, which only a faulty lidar sends.
+    pub overlong_rotations: u64,
 }
 
 /// Valid nodes in a row, each a small step of angle on from the last, that must follow a skip
@@ -283,6 +286,9 @@ const RESYNC_NODES: usize = 3;
 const RESYNC_STEP_DEG: f32 = 10.0;
 /// A rotation with fewer beams is what a burst of garbage left, not a scan.
 const MIN_BEAMS: usize = 50;
+/// A rotation with more nodes is dropped: the fastest RPLidars (S3: 32 k samples/s at 10 Hz)
+/// send about 3200, and a stream whose angle never wraps must not grow without bound.
+pub const MAX_ROTATION_NODES: usize = 8192;
 
 /// The SCAN stream decoder: bytes in, rotations out. Rotations are cut where the angle wraps
 /// around, so a start flag that garbage forged or ate neither cuts one short nor merges two.
@@ -391,6 +397,14 @@ impl ScanDecoder {
                     }
                 }
                 self.rotation = Some(Vec::with_capacity(512));
+            }
+            if self
+                .rotation
+                .as_ref()
+                .is_some_and(|r| r.len() >= MAX_ROTATION_NODES)
+            {
+                self.stats.overlong_rotations += 1;
+                self.rotation = None;
             }
             if let Some(r) = &mut self.rotation {
                 r.push(node.beam(t));
@@ -543,5 +557,27 @@ mod tests {
         assert_eq!(scans.len(), 3);
         assert!(scans.iter().all(|s| s.beams.len() == 360));
         assert!(d.stats().garbage_bytes >= 4 * 17, "{:?}", d.stats());
+    }
+
+    #[test]
+    fn a_rotation_whose_angle_never_wraps_is_dropped_at_its_bound() {
+        let mut decoder = ScanDecoder::new(12.0);
+        let nodes = 3 * MAX_ROTATION_NODES;
+        let bytes: Vec<u8> = (0..nodes)
+            .flat_map(|k| {
+                let beam = Beam {
+                    range_m: 1.0,
+                    // Round and round between 0° and 180°, never past 270°.
+                    angle_rad: -((k % 1800) as f32 * 0.1).to_radians(),
+                    time_us: 0,
+                };
+                Node::from_beam(&beam, k == 0).encode()
+            })
+            .collect();
+        let mut scans = 0;
+        decoder.feed(&bytes, 1_000_000, |_| scans += 1);
+        assert_eq!(scans, 0);
+        assert!(decoder.stats().overlong_rotations >= 1);
+        assert!(decoder.rotation.as_ref().map_or(0, Vec::len) <= MAX_ROTATION_NODES);
     }
 }
