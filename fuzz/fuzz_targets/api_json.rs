@@ -4,7 +4,7 @@
 #![no_main]
 
 use botlab_server::api::rest::{GoalBody, LocalizationBody, SlamModeBody, TeleopBody};
-use botlab_server::runtime::{validate_motion, PidSettings};
+use botlab_server::runtime::PidSettings;
 use libfuzzer_sys::fuzz_target;
 use robot_core::control::{ControllerKind, MotionController};
 use robot_core::geometry::Pose2;
@@ -26,7 +26,7 @@ fn pid(body: &[u8]) {
     let Ok(settings) = serde_json::from_slice::<PidSettings>(body) else {
         return;
     };
-    if settings.firmware.validate().is_err() || validate_motion(&settings.motion).is_err() {
+    if settings.validate().is_err() {
         return;
     }
     let motion = &settings.motion;
