@@ -5,6 +5,7 @@
 //! Pure, deterministic and synchronous: no async runtime, no hardware, no I/O beyond parsing
 //! bytes and text, so every algorithm is callable from a unit test.
 
+pub mod camera;
 pub mod control;
 pub mod eval;
 pub mod exploration;
