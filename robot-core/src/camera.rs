@@ -88,7 +88,8 @@ impl CameraIntrinsics {
 
     /// The pixel a point in the camera frame images to; `None` behind the camera.
     pub fn project(&self, p: &Point3<f64>) -> Option<Point2<f64>> {
-        if !(p.z > 0.0) {
+        // A NaN depth is not in front either.
+        if p.z.is_nan() || p.z <= 0.0 {
             return None;
         }
         let d = self.distort(Vector2::new(p.x / p.z, p.y / p.z));
