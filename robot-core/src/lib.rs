@@ -14,7 +14,6 @@ pub mod grid;
 pub mod localization;
 pub mod logs;
 pub mod mapping;
-mod mat3;
 pub mod planning;
 pub mod scan;
 pub mod sim;

@@ -6,8 +6,8 @@
 //! motion carried to the centre of rotation.
 
 use crate::geometry::{Point2, Pose2};
-use crate::mat3::{det, invert, mat_vec, Mat3, Vec3};
 use crate::scan::{pose_at, StampedPose};
+use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
 /// The fitted offset.
@@ -39,7 +39,7 @@ pub fn fit_truth_offset(
     let start = truth.first()?.time_us.max(odometry.first()?.time_us);
     let end = truth.last()?.time_us.min(odometry.last()?.time_us);
     // Normal equations of the 3 unknowns (offset x, offset y, scale).
-    let (mut ata, mut atb): (Mat3, Vec3) = ([[0.0; 3]; 3], [0.0; 3]);
+    let (mut ata, mut atb) = (Matrix3::<f64>::zeros(), Vector3::<f64>::zeros());
     let mut turns = 0;
     let mut a_us = start;
     while step_us > 0 && a_us + step_us <= end {
@@ -50,14 +50,13 @@ pub fn fit_truth_offset(
         // Straight steps tell the scale, turning ones the offset.
         if let (Some(t), Some(o)) = (relative(truth), relative(odometry)) {
             let (s, c) = t.theta.sin_cos();
-            let rows = [([c - 1.0, -s, -o.x], -t.x), ([s, c - 1.0, -o.y], -t.y)];
+            let rows = [
+                (Vector3::new(c - 1.0, -s, -o.x), -t.x),
+                (Vector3::new(s, c - 1.0, -o.y), -t.y),
+            ];
             for (row, rhs) in rows {
-                for i in 0..3 {
-                    for j in 0..3 {
-                        ata[i][j] += row[i] * row[j];
-                    }
-                    atb[i] += row[i] * rhs;
-                }
+                ata += row * row.transpose();
+                atb += row * rhs;
             }
             turns += usize::from(t.theta.abs() >= MIN_TURN_RAD);
         }
@@ -66,7 +65,7 @@ pub fn fit_truth_offset(
     if turns < MIN_TURNS {
         return None;
     }
-    let [x, y, scale] = solve3(ata, atb)?;
+    let [x, y, scale] = solve3(&ata, &atb)?.into();
     Some(TruthOffset {
         offset_m: Point2::new(x, y),
         odometry_scale: scale,
@@ -75,13 +74,13 @@ pub fn fit_truth_offset(
 }
 
 /// `a · x = b`; `None` when `a` is (nearly) singular.
-fn solve3(a: Mat3, b: Vec3) -> Option<Vec3> {
-    let scale = a.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-    let d = det(&a);
+fn solve3(a: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let scale = a.amax();
+    let d = a.determinant();
     if !d.is_finite() || d.abs() <= 1e-12 * scale.powi(3) {
         return None;
     }
-    Some(mat_vec(&invert(&a), &b))
+    a.try_inverse().map(|inverse| inverse * b)
 }
 
 #[cfg(test)]

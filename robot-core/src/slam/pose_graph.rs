@@ -3,7 +3,7 @@
 //! fixed.
 
 use crate::geometry::{wrap_angle, Pose2};
-use crate::mat3::{add, at_w_b, invert, mat_t_vec, mat_vec, Mat3, Vec3, ZERO3};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
 /// A measured relative pose between two nodes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -34,15 +34,15 @@ pub struct PoseGraph {
 impl PoseGraph {
     /// The residual of an edge: the measured pose of `to` against the one the nodes imply,
     /// in the frame of the measurement.
-    fn residual(&self, e: &Edge) -> Vec3 {
+    fn residual(&self, e: &Edge) -> Vector3<f64> {
         let predicted = self.nodes[e.from].between(self.nodes[e.to]);
         let r = e.measurement.between(predicted);
-        [r.x, r.y, wrap_angle(r.theta)]
+        Vector3::new(r.x, r.y, wrap_angle(r.theta))
     }
 
     fn edge_chi2(&self, e: &Edge) -> f64 {
         let r = self.residual(e);
-        (0..3).map(|k| e.information[k] * r[k] * r[k]).sum()
+        r.component_mul(&r).dot(&Vector3::from(e.information))
     }
 
     /// The cost minimised: Σ eᵀ Ω e, through the Cauchy kernel ρ(s) = c² ln(1 + s/c²) on
@@ -65,35 +65,25 @@ impl PoseGraph {
     }
 
     /// Jacobians of the residual with respect to the two nodes.
-    fn jacobians(&self, e: &Edge) -> (Mat3, Mat3) {
+    fn jacobians(&self, e: &Edge) -> (Matrix3<f64>, Matrix3<f64>) {
         let (xi, xj) = (self.nodes[e.from], self.nodes[e.to]);
         let (si, ci) = xi.theta.sin_cos();
         let (sz, cz) = e.measurement.theta.sin_cos();
         let (dx, dy) = (xj.x - xi.x, xj.y - xi.y);
         // Rzᵀ·Riᵀ and Rzᵀ·(dRiᵀ/dθ)·(tj − ti).
-        let rzt = [[cz, sz], [-sz, cz]];
-        let rit = [[ci, si], [-si, ci]];
-        let drit_t = [-si * dx + ci * dy, -ci * dx - si * dy];
-        let mut rr = [[0.0; 2]; 2];
-        for r in 0..2 {
-            for c in 0..2 {
-                rr[r][c] = rzt[r][0] * rit[0][c] + rzt[r][1] * rit[1][c];
-            }
-        }
-        let d = [
-            rzt[0][0] * drit_t[0] + rzt[0][1] * drit_t[1],
-            rzt[1][0] * drit_t[0] + rzt[1][1] * drit_t[1],
-        ];
-        let a = [
-            [-rr[0][0], -rr[0][1], d[0]],
-            [-rr[1][0], -rr[1][1], d[1]],
-            [0.0, 0.0, -1.0],
-        ];
-        let b = [
-            [rr[0][0], rr[0][1], 0.0],
-            [rr[1][0], rr[1][1], 0.0],
-            [0.0, 0.0, 1.0],
-        ];
+        let rzt = Matrix2::new(cz, sz, -sz, cz);
+        let rr = rzt * Matrix2::new(ci, si, -si, ci);
+        let d = rzt * Vector2::new(-si * dx + ci * dy, -ci * dx - si * dy);
+        let a = Matrix3::new(
+            -rr.m11, -rr.m12, d.x, //
+            -rr.m21, -rr.m22, d.y, //
+            0.0, 0.0, -1.0,
+        );
+        let b = Matrix3::new(
+            rr.m11, rr.m12, 0.0, //
+            rr.m21, rr.m22, 0.0, //
+            0.0, 0.0, 1.0,
+        );
         (a, b)
     }
 
@@ -106,35 +96,32 @@ impl PoseGraph {
             return chi2;
         }
         for _ in 0..iterations {
-            let mut diagonal = vec![ZERO3; n];
-            let mut off: Vec<(usize, usize, Mat3)> = Vec::with_capacity(self.edges.len());
-            let mut b = vec![[0.0; 3]; n];
+            let mut diagonal = vec![Matrix3::zeros(); n];
+            let mut off: Vec<(usize, usize, Matrix3<f64>)> = Vec::with_capacity(self.edges.len());
+            let mut b = vec![Vector3::zeros(); n];
             for e in &self.edges {
                 let r = self.residual(e);
                 let (ja, jb) = self.jacobians(e);
                 // Iteratively reweighted: the Cauchy kernel's weight at the current residual.
-                let chi2: f64 = (0..3).map(|k| e.information[k] * r[k] * r[k]).sum();
+                let chi2 = self.edge_chi2(e);
                 let weight = e.robust_scale.map_or(1.0, |c| 1.0 / (1.0 + chi2 / (c * c)));
-                let w = e.information.map(|i| i * weight);
-                add(&mut diagonal[e.from], &at_w_b(&ja, &w, &ja));
-                add(&mut diagonal[e.to], &at_w_b(&jb, &w, &jb));
-                off.push((e.from, e.to, at_w_b(&ja, &w, &jb)));
-                let wr = [w[0] * r[0], w[1] * r[1], w[2] * r[2]];
-                let (ba, bb) = (mat_t_vec(&ja, &wr), mat_t_vec(&jb, &wr));
-                for k in 0..3 {
-                    b[e.from][k] += ba[k];
-                    b[e.to][k] += bb[k];
-                }
+                let w = Matrix3::from_diagonal(&(Vector3::from(e.information) * weight));
+                diagonal[e.from] += ja.transpose() * w * ja;
+                diagonal[e.to] += jb.transpose() * w * jb;
+                off.push((e.from, e.to, ja.transpose() * w * jb));
+                let wr = w * r;
+                b[e.from] += ja.transpose() * wr;
+                b[e.to] += jb.transpose() * wr;
             }
             // Hold the first node: its row and column become the identity.
             off.retain(|&(i, j, _)| i != 0 && j != 0);
-            diagonal[0] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-            b[0] = [0.0; 3];
-            let rhs: Vec<Vec3> = b.iter().map(|v| v.map(|x| -x)).collect();
+            diagonal[0] = Matrix3::identity();
+            b[0] = Vector3::zeros();
+            let rhs: Vec<Vector3<f64>> = b.iter().map(|v| -v).collect();
             let step = conjugate_gradients(&diagonal, &off, &rhs, 4 * n + 100, 1e-10);
             let previous = self.nodes.clone();
             for (node, d) in self.nodes.iter_mut().zip(&step) {
-                *node = Pose2::new(node.x + d[0], node.y + d[1], node.theta + d[2]);
+                *node = Pose2::new(node.x + d.x, node.y + d.y, node.theta + d.z);
             }
             let next = self.chi2();
             if !next.is_finite() || next > chi2 {
@@ -154,39 +141,32 @@ impl PoseGraph {
 /// Solves H x = rhs for the block-sparse symmetric H given by its diagonal blocks and its
 /// upper off-diagonal blocks, with block-Jacobi preconditioning.
 fn conjugate_gradients(
-    diagonal: &[Mat3],
-    off: &[(usize, usize, Mat3)],
-    rhs: &[Vec3],
+    diagonal: &[Matrix3<f64>],
+    off: &[(usize, usize, Matrix3<f64>)],
+    rhs: &[Vector3<f64>],
     iterations: usize,
     tolerance: f64,
-) -> Vec<Vec3> {
-    let n = diagonal.len();
-    let multiply = |x: &[Vec3]| -> Vec<Vec3> {
-        let mut y: Vec<Vec3> = diagonal.iter().zip(x).map(|(m, v)| mat_vec(m, v)).collect();
+) -> Vec<Vector3<f64>> {
+    let multiply = |x: &[Vector3<f64>]| -> Vec<Vector3<f64>> {
+        let mut y: Vec<Vector3<f64>> = diagonal.iter().zip(x).map(|(m, v)| m * v).collect();
         for &(i, j, ref m) in off {
-            let (a, b) = (mat_vec(m, &x[j]), mat_t_vec(m, &x[i]));
-            for k in 0..3 {
-                y[i][k] += a[k];
-                y[j][k] += b[k];
-            }
+            y[i] += m * x[j];
+            y[j] += m.transpose() * x[i];
         }
         y
     };
-    let dot = |a: &[Vec3], b: &[Vec3]| -> f64 {
-        a.iter()
-            .zip(b)
-            .map(|(u, v)| u[0] * v[0] + u[1] * v[1] + u[2] * v[2])
-            .sum()
+    let dot = |a: &[Vector3<f64>], b: &[Vector3<f64>]| -> f64 {
+        a.iter().zip(b).map(|(u, v)| u.dot(v)).sum()
     };
-    let preconditioner: Vec<Mat3> = diagonal.iter().map(invert).collect();
-    let precondition = |r: &[Vec3]| -> Vec<Vec3> {
-        preconditioner
-            .iter()
-            .zip(r)
-            .map(|(m, v)| mat_vec(m, v))
-            .collect()
+    // Block Jacobi; a singular block (a node no edge reaches) contributes nothing.
+    let preconditioner: Vec<Matrix3<f64>> = diagonal
+        .iter()
+        .map(|m| m.try_inverse().unwrap_or_else(Matrix3::zeros))
+        .collect();
+    let precondition = |r: &[Vector3<f64>]| -> Vec<Vector3<f64>> {
+        preconditioner.iter().zip(r).map(|(m, v)| m * v).collect()
     };
-    let mut x = vec![[0.0; 3]; n];
+    let mut x = vec![Vector3::zeros(); rhs.len()];
     let mut r = rhs.to_vec();
     let mut z = precondition(&r);
     let mut p = z.clone();
@@ -202,20 +182,16 @@ fn conjugate_gradients(
             break;
         }
         let alpha = rz / php;
-        for i in 0..n {
-            for k in 0..3 {
-                x[i][k] += alpha * p[i][k];
-                r[i][k] -= alpha * hp[i][k];
-            }
+        for ((xi, ri), (pi, hpi)) in x.iter_mut().zip(r.iter_mut()).zip(p.iter().zip(&hp)) {
+            *xi += alpha * pi;
+            *ri -= alpha * hpi;
         }
         z = precondition(&r);
         let rz_next = dot(&r, &z);
         let beta = rz_next / rz;
         rz = rz_next;
-        for i in 0..n {
-            for k in 0..3 {
-                p[i][k] = z[i][k] + beta * p[i][k];
-            }
+        for (pi, zi) in p.iter_mut().zip(&z) {
+            *pi = zi + beta * *pi;
         }
     }
     x
