@@ -8,7 +8,7 @@ mod support;
 
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
-use support::{http, MapCopy, Server, WsClient, WsMsg, WsRefused};
+use support::{http, serve_refused, MapCopy, Server, WsClient, WsMsg, WsRefused};
 
 /// The robot's start in the maze (map frame == world frame in simulation).
 const START: (f64, f64) = (0.305, 0.305);
@@ -914,21 +914,15 @@ async fn a_config_value_out_of_range_stops_serve_naming_the_field() {
     let path = dir.join("robot.toml");
     // Once a panic in the robot thread while the API kept answering.
     std::fs::write(&path, "[runtime]\nteleop_timeout_s = -1\n").expect("write");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_botlab"))
-        .args(["serve", "--bind", "127.0.0.1:0", "--config"])
-        .arg(&path)
-        .output()
-        .expect("botlab runs");
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    let path_arg = path.to_string_lossy();
+    let out = serve_refused(&["--bind", "127.0.0.1:0", "--config", &path_arg]);
+    let stderr = &out.stderr;
     assert!(!out.status.success(), "serve started: {stderr}");
     assert!(
         stderr.contains("robot.toml") && stderr.contains("runtime.teleop_timeout_s = -1"),
         "{stderr}"
     );
-    assert!(
-        !String::from_utf8_lossy(&out.stdout).contains("listening"),
-        "it listened"
-    );
+    assert!(!out.stdout.contains("listening"), "it listened");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

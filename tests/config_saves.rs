@@ -11,9 +11,8 @@ mod support;
 use serde_json::{json, Value};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
-use support::{http, Server};
+use std::time::Duration;
+use support::{http, serve_refused, Server};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 /// A file as a user writes it: a comment, a table, a trailing comment.
@@ -190,32 +189,6 @@ async fn a_symlinked_config_is_written_through_to_its_target() {
     assert!(leftovers.is_empty(), "no temporaries left: {leftovers:?}");
 }
 
-/// `botlab serve --config PATH`: its exit status and stderr, or `None` if it was still
-/// running after `limit` (then it is killed).
-fn serve_outcome(config: &Path, limit: Duration) -> Option<(std::process::ExitStatus, String)> {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_botlab"))
-        .args(["serve", "--bind", "127.0.0.1:0", "--config", &arg(config)])
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("botlab starts");
-    let deadline = Instant::now() + limit;
-    while child.try_wait().expect("try_wait").is_none() {
-        if Instant::now() >= deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            return None;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let output = child.wait_with_output().expect("the output");
-    Some((
-        output.status,
-        String::from_utf8_lossy(&output.stderr).into_owned(),
-    ))
-}
-
 #[test]
 fn an_empty_or_unparsable_config_stops_serve_naming_the_file_and_the_line() {
     let dir = TempDir::new("broken");
@@ -235,9 +208,9 @@ fn an_empty_or_unparsable_config_stops_serve_naming_the_file_and_the_line() {
     ];
     for (name, contents, line) in cases {
         let config = dir.file(name, contents);
-        let Some((status, stderr)) = serve_outcome(&config, Duration::from_secs(10)) else {
-            panic!("{name}: serve started with {contents:?} instead of refusing it");
-        };
+        let config_arg = arg(&config);
+        let refusal = serve_refused(&["--bind", "127.0.0.1:0", "--config", &config_arg]);
+        let (status, stderr) = (refusal.status, refusal.stderr);
         assert!(!status.success(), "{name}: serve exits non-zero: {status}");
         assert!(
             stderr.contains(&arg(&config)) && stderr.contains(line),

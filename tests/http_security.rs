@@ -535,7 +535,8 @@ async fn an_empty_a_short_or_an_unquotable_token_is_refused_at_start() {
         ("an ampersand", "abcdefgh&ijklmnopq"),
     ] {
         for bind in ["127.0.0.1:0", "0.0.0.0:0"] {
-            let (status, stderr) = serve_refused(&["--bind", bind, "--token", token]);
+            let refusal = serve_refused(&["--bind", bind, "--token", token]);
+            let (status, stderr) = (refusal.status, refusal.stderr);
             assert_eq!(
                 status.code(),
                 Some(2),

@@ -245,34 +245,41 @@ impl Server {
     }
 }
 
-/// `botlab serve ARGS` that is expected to refuse to start: its exit status and its stderr.
-pub fn serve_refused(args: &[&str]) -> (ExitStatus, String) {
+/// How a `botlab serve` that was expected to refuse to start ended.
+pub struct Refusal {
+    /// Its exit status.
+    pub status: ExitStatus,
+    /// What it printed to stdout (a server that listened printed its address there).
+    pub stdout: String,
+    /// What it printed to stderr.
+    pub stderr: String,
+}
+
+/// `botlab serve ARGS` that is expected to refuse to start; panics if it still runs after 10 s.
+pub fn serve_refused(args: &[&str]) -> Refusal {
     let mut child = Command::new(env!("CARGO_BIN_EXE_botlab"))
         .arg("serve")
         .args(args)
         .stdin(Stdio::null())
-        .stdout(Stdio::null())
+        .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("botlab starts");
     let deadline = Instant::now() + Duration::from_secs(10);
-    let status = loop {
-        if let Some(status) = child.try_wait().expect("try_wait") {
-            break status;
-        }
+    while child.try_wait().expect("try_wait").is_none() {
         if Instant::now() >= deadline {
             let _ = child.kill();
             let _ = child.wait();
             panic!("botlab serve {args:?} was still running after 10 s");
         }
         std::thread::sleep(Duration::from_millis(20));
-    };
-    let mut stderr = String::new();
-    if let Some(mut e) = child.stderr.take() {
-        use std::io::Read;
-        let _ = e.read_to_string(&mut stderr);
     }
-    (status, stderr)
+    let output = child.wait_with_output().expect("the output");
+    Refusal {
+        status: output.status,
+        stdout: String::from_utf8_lossy(&output.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&output.stderr).into_owned(),
+    }
 }
 
 /// A child's stdout, line by line, read on a thread of its own.
@@ -593,8 +600,15 @@ impl WsClient {
         })
     }
 
-    /// The next text or binary message within `limit`, or `None`.
-    pub fn next(&mut self, limit: Duration) -> Option<WsMsg> {
+    /// Reads messages for at most `limit`, handing each to `take` until it returns
+    /// `Some(Some(v))` (then `Some(v)`) or `Some(None)` (then `None`); `None` after `limit`.
+    /// A read error other than the timeout goes to `failed`.
+    fn read_within<T>(
+        &mut self,
+        limit: Duration,
+        mut take: impl FnMut(Message) -> Option<Option<T>>,
+        failed: impl Fn(tungstenite::Error) -> Option<T>,
+    ) -> Option<T> {
         let deadline = Instant::now() + limit;
         tokio::task::block_in_place(|| loop {
             let left = deadline.checked_duration_since(Instant::now())?;
@@ -606,48 +620,50 @@ impl WsClient {
                 .set_read_timeout(Some(left))
                 .expect("set_read_timeout");
             match self.ws.read() {
-                Ok(Message::Text(t)) => {
-                    let v = serde_json::from_str(t.as_str())
-                        .unwrap_or_else(|e| panic!("text message is not JSON ({e}): {t}"));
-                    return Some(WsMsg::Text(v));
+                Ok(message) => {
+                    if let Some(outcome) = take(message) {
+                        return outcome;
+                    }
                 }
-                Ok(Message::Binary(b)) => return Some(WsMsg::Binary(b.to_vec())),
-                Ok(Message::Close(_)) => return None,
-                Ok(_) => {}
                 Err(tungstenite::Error::Io(e))
                     if matches!(
                         e.kind(),
                         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                     ) => {}
-                Err(e) => panic!("the WebSocket failed: {e}"),
+                Err(e) => return failed(e),
             }
         })
+    }
+
+    /// The next text or binary message within `limit`, or `None`.
+    pub fn next(&mut self, limit: Duration) -> Option<WsMsg> {
+        self.read_within(
+            limit,
+            |message| match message {
+                Message::Text(t) => {
+                    let v = serde_json::from_str(t.as_str())
+                        .unwrap_or_else(|e| panic!("text message is not JSON ({e}): {t}"));
+                    Some(Some(WsMsg::Text(v)))
+                }
+                Message::Binary(b) => Some(Some(WsMsg::Binary(b.to_vec()))),
+                Message::Close(_) => Some(None),
+                _ => None,
+            },
+            |e| panic!("the WebSocket failed: {e}"),
+        )
     }
 
     /// Reads until the server closes: its close code, or `None` if the connection ended
     /// without a close frame or stayed open for `limit`.
     pub fn close_code(&mut self, limit: Duration) -> Option<u16> {
-        let deadline = Instant::now() + limit;
-        tokio::task::block_in_place(|| loop {
-            let left = deadline.checked_duration_since(Instant::now())?;
-            if left.is_zero() {
-                return None;
-            }
-            self.ws
-                .get_mut()
-                .set_read_timeout(Some(left))
-                .expect("set_read_timeout");
-            match self.ws.read() {
-                Ok(Message::Close(frame)) => return frame.map(|f| u16::from(f.code)),
-                Ok(_) => {}
-                Err(tungstenite::Error::Io(e))
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                    ) => {}
-                Err(_) => return None,
-            }
-        })
+        self.read_within(
+            limit,
+            |message| match message {
+                Message::Close(frame) => Some(frame.map(|f| u16::from(f.code))),
+                _ => None,
+            },
+            |_| None,
+        )
     }
 
     /// Sends a text message; `false` if the connection is gone.
