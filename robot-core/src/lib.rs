@@ -14,6 +14,7 @@ pub mod grid;
 pub mod localization;
 pub mod logs;
 pub mod mapping;
+pub mod perception;
 pub mod planning;
 pub mod scan;
 pub mod sim;
