@@ -37,6 +37,22 @@ pub struct CameraIntrinsics {
     pub distortion: Option<[f64; 5]>,
 }
 
+impl Default for CameraIntrinsics {
+    /// The simulated camera: a Pi camera module v2 at 640 × 480 (62° across), with the lens
+    /// distortion of a typical calibration of one.
+    fn default() -> Self {
+        CameraIntrinsics {
+            width: 640,
+            height: 480,
+            fx: 505.0,
+            fy: 503.0,
+            cx: 318.0,
+            cy: 242.0,
+            distortion: Some([0.16, -0.42, 0.001, -0.002, 0.25]),
+        }
+    }
+}
+
 impl CameraIntrinsics {
     /// Sides 1…8192 px, focal lengths 1…100 000 px, the principal point inside the image and
     /// distortion coefficients within ±100: a file outside them is a typo, not a lens.

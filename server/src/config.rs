@@ -7,6 +7,9 @@
 use crate::files::{read_text, write_atomically, FileError};
 use crate::runtime::{InvalidSetting, RuntimeConfig};
 use mbot_firmware::FirmwareConfig;
+use robot_core::camera::CameraMount;
+use robot_core::perception::pipeline::PerceptionConfig;
+use robot_core::sim::camera_view::CameraViewConfig;
 use robot_core::sim::SimConfig;
 use serde::{Deserialize, Serialize};
 use std::io;
@@ -25,6 +28,21 @@ pub struct RobotConfig {
     pub runtime: RuntimeConfig,
     /// The simulated robot.
     pub sim: SimConfig,
+    /// The camera's mount and the simulated camera's look.
+    pub camera: CameraSettings,
+    /// Tags, cones and landmarks.
+    pub perception: PerceptionConfig,
+}
+
+/// The camera on the robot. Its intrinsics are in a camera file of their own
+/// (`serve --camera-file`), written by `botlab camera-calibrate`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraSettings {
+    /// Where the camera sits on the robot and how far it looks down.
+    pub mount: CameraMount,
+    /// What the simulated camera's frames look like: rate, noise, blur, exposure.
+    pub sim: CameraViewConfig,
 }
 
 /// A configuration file that cannot be read, or a configuration that cannot be saved.
@@ -140,7 +158,18 @@ impl RobotConfig {
         self.runtime.validate().map_err(|e| e.within("runtime"))?;
         self.sim
             .validate()
-            .map_err(|e| InvalidSetting::from(e.within("sim")))
+            .map_err(|e| InvalidSetting::from(e.within("sim")))?;
+        self.camera
+            .mount
+            .validate()
+            .map_err(|e| InvalidSetting::from(e.within("camera.mount")))?;
+        self.camera
+            .sim
+            .validate()
+            .map_err(|e| InvalidSetting::from(e.within("camera.sim")))?;
+        self.perception
+            .validate()
+            .map_err(|e| InvalidSetting::from(e.within("perception")))
     }
 
     /// Saves the configuration into the file at `path` (through a symlink to its target),

@@ -2,6 +2,7 @@
 
 use anyhow::Context;
 use robot_core::grid::OccupancyGrid;
+use robot_core::camera::CameraIntrinsics;
 use robot_core::sim::WorldFile;
 use std::fs::{File, OpenOptions};
 use std::io::{self, Write};
@@ -185,6 +186,19 @@ pub fn read_world(spec: &str) -> anyhow::Result<WorldFile> {
     }
     WorldFile::parse(&read_text(path)?)
         .with_context(|| format!("{}: invalid world", path.display()))
+}
+
+/// A camera file: TOML with `width`, `height`, `fx`, `fy`, `cx`, `cy` (px) and optionally
+/// `distortion = [k1, k2, p1, p2, k3]`; every value within its range.
+pub fn read_camera(path: &Path) -> anyhow::Result<CameraIntrinsics> {
+    parse_camera(&read_text(path)?).with_context(|| format!("{}: invalid camera file", path.display()))
+}
+
+/// A camera file's text (public for the fuzz targets).
+pub fn parse_camera(text: &str) -> anyhow::Result<CameraIntrinsics> {
+    let camera: CameraIntrinsics = toml::from_str(text)?;
+    camera.validate()?;
+    Ok(camera)
 }
 
 #[cfg(test)]

@@ -268,6 +268,14 @@ struct ServeCli {
     /// The RPLidar's serial port (`/dev/rplidar` or `/dev/ttyUSB0`), with `--serial`.
     #[arg(long, requires = "serial")]
     lidar: Option<PathBuf>,
+    /// The camera: `sim` (the simulator's, the default without --serial), `off` (the default
+    /// with it), or a V4L2 device such as `/dev/video0`.
+    #[arg(long)]
+    camera: Option<String>,
+    /// The camera's intrinsics (TOML, from `botlab camera-calibrate`); the simulated Pi
+    /// camera's when not given.
+    #[arg(long)]
+    camera_file: Option<PathBuf>,
 }
 
 impl Default for ServeCli {
@@ -282,6 +290,8 @@ impl Default for ServeCli {
             config: None,
             serial: None,
             lidar: None,
+            camera: None,
+            camera_file: None,
         }
     }
 }
@@ -297,6 +307,8 @@ impl From<ServeCli> for serve::ServeArgs {
             web_dir: c.web_dir,
             config: c.config,
             robot: c.serial.zip(c.lidar),
+            camera: c.camera,
+            camera_file: c.camera_file,
         }
     }
 }

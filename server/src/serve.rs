@@ -5,12 +5,18 @@ mod listener;
 
 use crate::api::{self, AppState, Hosts};
 use crate::config::RobotConfig;
-use crate::files::read_world;
+use crate::files::{read_camera, read_world};
+use crate::hw::camera::V4l2Camera;
+use crate::runtime::camera::{Camera, RobotClock, SimCamera};
+use crate::runtime::perception::{no_camera, PerceptionWorker};
 use crate::runtime::link::Link;
 use crate::runtime::serial_link::SerialLink;
 use crate::runtime::sim_link::SimLink;
 use crate::runtime::Runtime;
 use anyhow::{bail, ensure, Context, Result};
+use robot_core::camera::CameraIntrinsics;
+use robot_core::perception::pipeline::Perception;
+use robot_core::sim::camera_view::CameraView;
 use std::io::Write;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -34,6 +40,10 @@ pub struct ServeArgs {
     pub config: Option<PathBuf>,
     /// The real robot's Pico and lidar ports; the simulator without them.
     pub robot: Option<(PathBuf, PathBuf)>,
+    /// `sim`, `off` or a V4L2 device; `None`: the simulator's camera, or none on a real robot.
+    pub camera: Option<String>,
+    /// The camera's intrinsics (TOML); the simulated Pi camera's without one.
+    pub camera_file: Option<PathBuf>,
 }
 
 /// Runs the server; returns when it was told to stop.
@@ -104,16 +114,62 @@ async fn serve(args: ServeArgs) -> Result<bool> {
     let listener =
         listener::bind(args.bind).with_context(|| format!("cannot listen on {}", args.bind))?;
     let addr = listener.local_addr()?;
-    let link: Box<dyn Link> = match args.robot {
-        Some((pico, lidar)) => Box::new(SerialLink::start(pico, lidar)),
-        None => Box::new(SimLink::start(
-            read_world(&args.world)?,
-            config.sim,
-            config.firmware,
+    let simulated = args.robot.is_none();
+    let world = if simulated {
+        Some(read_world(&args.world)?)
+    } else {
+        None
+    };
+    let intrinsics = match &args.camera_file {
+        Some(path) => read_camera(path)?,
+        None => CameraIntrinsics::default(),
+    };
+    let camera_choice = args
+        .camera
+        .clone()
+        .unwrap_or_else(|| if simulated { "sim" } else { "off" }.into());
+    ensure!(
+        camera_choice != "sim" || simulated,
+        "--camera sim needs the simulator; give the real robot's camera device, e.g. --camera /dev/video0"
+    );
+    let link: Box<dyn Link> = match (args.robot, &world) {
+        (Some((pico, lidar)), _) => Box::new(SerialLink::start(pico, lidar)),
+        (None, Some(world)) => Box::new(SimLink::start(
+            world.clone(),
+            config.sim.clone(),
+            config.firmware.clone(),
             args.speed,
         )),
+        (None, None) => bail!("no world for the simulator"),
     };
     let runtime = Runtime::start(link, config.runtime.clone(), &config.firmware)?;
+    let pose = runtime.streams.pose.clone();
+    let camera: Option<Box<dyn Camera>> = match (camera_choice.as_str(), &world) {
+        ("off", _) => None,
+        ("sim", Some(world)) => {
+            let view = CameraView::new(world, intrinsics, config.camera.mount, config.camera.sim)
+                .context("the simulated camera")?;
+            let rate_hz = config.camera.sim.rate_hz;
+            Some(Box::new(SimCamera::new(view, rate_hz, args.seed, pose.clone())))
+        }
+        (device, _) => Some(Box::new(V4l2Camera::open(
+            std::path::Path::new(device),
+            intrinsics,
+            RobotClock::new(pose.clone()),
+        )?)),
+    };
+    let (_perception, perception) = match camera {
+        Some(camera) => {
+            let pipeline = Perception::new(
+                config.perception.clone(),
+                *camera.intrinsics(),
+                config.camera.mount,
+            )?;
+            let (worker, streams) = PerceptionWorker::start(camera, pipeline, pose);
+            (Some(worker), streams)
+        }
+        None => (None, no_camera()),
+    };
     let state = Arc::new(AppState {
         runtime,
         token: token.clone(),
@@ -125,6 +181,7 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         web_dir: args.web_dir,
         config: Mutex::new(file_config),
         config_path: args.config,
+        perception,
     });
     {
         let mut out = std::io::stdout().lock();
@@ -203,6 +260,7 @@ mod tests {
             web_dir: None,
             config: Mutex::new(RobotConfig::default()),
             config_path: None,
+            perception: no_camera(),
         })
     }
 

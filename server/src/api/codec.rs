@@ -14,6 +14,16 @@ pub const MAP_DELTA: u8 = 2;
 pub const PARTICLES: u8 = 3;
 /// A lidar scan.
 pub const SCAN: u8 = 4;
+/// A camera frame (JPEG).
+pub const CAMERA: u8 = 5;
+
+/// A camera frame: header, the frame's sequence number (u32), then the JPEG's bytes.
+pub fn camera_frame(seq: u64, jpeg: &[u8]) -> Vec<u8> {
+    let mut out = header(CAMERA, 4 + jpeg.len());
+    out.extend_from_slice(&(seq as u32).to_le_bytes());
+    out.extend_from_slice(jpeg);
+    out
+}
 
 /// Side of the square tiles map deltas are cut into, cells.
 pub const TILE: usize = 16;

@@ -10,6 +10,7 @@ pub mod rest;
 pub mod ws;
 
 use crate::config::RobotConfig;
+use crate::runtime::perception::PerceptionStreams;
 use crate::runtime::{ErrorKind, Runtime, RuntimeError};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{DefaultBodyLimit, FromRequest, Request, State};
@@ -61,6 +62,8 @@ pub struct AppState {
     pub config: Mutex<RobotConfig>,
     /// The configuration file, if one was given.
     pub config_path: Option<PathBuf>,
+    /// The camera's frames and the landmarks.
+    pub perception: PerceptionStreams,
 }
 
 /// An API error: status, stable code, message.
@@ -362,6 +365,9 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/estop", post(rest::estop).delete(rest::release_estop))
         .route("/pid", get(rest::get_pid).put(rest::put_pid))
         .route("/map.png", get(rest::map_png))
+        .route("/landmarks", get(rest::landmarks))
+        .route("/camera", get(rest::camera))
+        .route("/camera/frame.jpg", get(rest::camera_frame))
         .route("/map.map", get(rest::map_text))
         .route("/map.pgm", get(rest::map_pgm))
         .route("/map.yaml", get(rest::map_yaml))

@@ -3,6 +3,7 @@
 
 use super::{ApiError, ApiJson, AppState};
 use crate::runtime::navigation::Goal;
+use crate::runtime::perception::{CameraUpdate, LandmarksUpdate};
 use crate::runtime::state::{PoseDto, Status};
 use crate::runtime::{PidSettings, Request};
 use axum::extract::State;
@@ -183,6 +184,41 @@ fn file(content_type: &'static str, name: &str, body: Vec<u8>) -> Response {
         body,
     )
         .into_response()
+}
+
+/// `GET /api/landmarks`: every landmark and the course's printout of the confirmed crates.
+pub async fn landmarks(State(s): Shared) -> Json<Arc<LandmarksUpdate>> {
+    Json(s.perception.landmarks.borrow().clone())
+}
+
+/// The newest camera frame, or 404 `no_frame` (no camera, or none processed yet).
+fn latest_frame(s: &AppState) -> Result<Arc<CameraUpdate>, ApiError> {
+    s.perception.camera.borrow().clone().ok_or_else(|| {
+        let why = s.perception.failure.borrow().clone();
+        ApiError::new(
+            StatusCode::NOT_FOUND,
+            "no_frame",
+            why.unwrap_or_else(|| "no camera frame yet".into()),
+        )
+    })
+}
+
+/// `GET /api/camera`: what perception found on the newest frame.
+pub async fn camera(State(s): Shared) -> Result<Json<Arc<CameraUpdate>>, ApiError> {
+    latest_frame(&s).map(Json)
+}
+
+/// `GET /api/camera/frame.jpg`: the newest frame itself.
+pub async fn camera_frame(State(s): Shared) -> Result<Response, ApiError> {
+    let frame = latest_frame(&s)?;
+    Ok((
+        [
+            (header::CONTENT_TYPE, "image/jpeg"),
+            (header::CACHE_CONTROL, "no-store"),
+        ],
+        frame.jpeg.to_vec(),
+    )
+        .into_response())
 }
 
 /// `GET /api/map.png`.

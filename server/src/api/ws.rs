@@ -24,7 +24,7 @@ const MAP_PERIOD: Duration = Duration::from_millis(250);
 const MAX_MESSAGE: usize = 64 * 1024;
 
 /// Streams a client can ask for; all by default.
-const STREAMS: [&str; 9] = [
+const STREAMS: [&str; 11] = [
     "status",
     "pose",
     "map",
@@ -34,6 +34,8 @@ const STREAMS: [&str; 9] = [
     "telemetry",
     "pid",
     "frontiers",
+    "landmarks",
+    "camera",
 ];
 
 /// A client's message: the streams it wants (public for the fuzz targets).
@@ -85,6 +87,7 @@ async fn close_after(socket: &mut WebSocket, error: axum::Error) {
 async fn client(mut socket: WebSocket, state: Arc<AppState>) {
     let mut s = state.runtime.streams.clone();
     let mut pid = state.runtime.pid.clone();
+    let mut perception = state.perception.clone();
     let mut wanted: HashSet<&'static str> = STREAMS.into_iter().collect();
     // The client's copy of the map, to send only the tiles that changed.
     let mut sent_map: Option<(u64, usize, usize, Vec<i8>)> = None;
@@ -167,6 +170,20 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
                     let frontiers = s.frontiers.borrow_and_update().clone();
                     if wanted.contains("frontiers") {
                         ok &= send_json(&mut socket, json!({"type": "frontiers", "frontiers": *frontiers})).await;
+                    }
+                }
+                if perception.landmarks.has_changed().unwrap_or(false) {
+                    let landmarks = perception.landmarks.borrow_and_update().clone();
+                    if wanted.contains("landmarks") {
+                        ok &= send_json(&mut socket, json!({"type": "landmarks", "landmarks": *landmarks})).await;
+                    }
+                }
+                if perception.camera.has_changed().unwrap_or(false) {
+                    let frame = perception.camera.borrow_and_update().clone();
+                    if let Some(frame) = frame.filter(|_| wanted.contains("camera")) {
+                        // What was found, then the frame it was found on.
+                        ok &= send_json(&mut socket, json!({"type": "camera", "camera": *frame})).await;
+                        ok &= socket.send(Message::Binary(codec::camera_frame(frame.seq, &frame.jpeg).into())).await.is_ok();
                     }
                 }
                 if pid.has_changed().unwrap_or(false) {

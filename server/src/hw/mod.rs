@@ -2,6 +2,7 @@
 //! or botlab's) and the RPLidar. Each runs as a tokio task that opens its port, keeps it open,
 //! and reopens it when it disappears; what they receive goes to the runtime as link events.
 
+pub mod camera;
 pub mod lidar;
 pub mod pico;
 pub mod rplidar;

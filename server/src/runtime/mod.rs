@@ -2,8 +2,10 @@
 //! teleop and the emergency stop, commands out at the control rate), SLAM runs on its own
 //! thread, the link on its own. The API talks to it through requests and reads its streams.
 
+pub mod camera;
 pub mod link;
 pub mod navigation;
+pub mod perception;
 pub mod serial_link;
 pub mod sim_link;
 pub mod slam_worker;
@@ -1249,7 +1251,8 @@ fn trim(trajectory: &mut Vec<StampedPose>, now_us: i64) {
     }
 }
 
-fn wall_us() -> u64 {
+/// Wall clock, µs since the Unix epoch.
+pub(crate) fn wall_us() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_micros() as u64)
