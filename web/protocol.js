@@ -1,6 +1,7 @@
 // @ts-check
 /**
- * The WebSocket's binary frames (docs/api.md, "Binary frames"), decoded without the DOM.
+ * The WebSocket's binary frames (docs/api.md, "Binary frames"), decoded without the DOM, and
+ * the landmarks' JSON made into one shape (`decodeLandmark`).
  *
  * Every frame starts with a 4-byte header whose byte 0 is the type. Numbers are little-endian.
  * Decoders check lengths and throw a `FrameError` on a frame that does not fit its own header,
@@ -9,12 +10,15 @@
  */
 
 /** The streams of `/ws`, for `{"subscribe": [...]}` (a server ignores names it does not know). */
-export const STREAMS = /** @type {const} */ (['status', 'pose', 'map', 'particles', 'scan', 'path', 'telemetry', 'pid', 'frontiers']);
+export const STREAMS = /** @type {const} */ ([
+  'status', 'pose', 'map', 'particles', 'scan', 'path', 'telemetry', 'pid', 'frontiers', 'landmarks', 'camera',
+]);
 
 export const FRAME_KEYFRAME = 1;
 export const FRAME_DELTA = 2;
 export const FRAME_PARTICLES = 3;
 export const FRAME_SCAN = 4;
+export const FRAME_CAMERA = 5;
 
 const KEYFRAME_HEADER_BYTES = 32;
 const DELTA_HEADER_BYTES = 16;
@@ -23,6 +27,7 @@ const PARTICLES_HEADER_BYTES = 8;
 const PARTICLE_BYTES = 16;
 const SCAN_HEADER_BYTES = 20;
 const BEAM_BYTES = 8;
+const CAMERA_HEADER_BYTES = 8;
 
 /** A frame that does not match the layout of docs/api.md. */
 export class FrameError extends Error {
@@ -65,10 +70,18 @@ export class FrameError extends Error {
  */
 
 /**
+ * A camera frame: the JPEG that the `camera` text message just before it describes.
+ * @typedef {object} CameraFrame
+ * @property {number} seq the low 32 bits of the camera message's `seq`
+ * @property {Uint8Array<ArrayBuffer>} jpeg a view into the frame's buffer
+ */
+
+/**
  * @typedef {{type: 'keyframe', map: GridMap}
  *   | {type: 'delta', epoch: number, version: number, tiles: DeltaTile[]}
  *   | {type: 'particles', particles: Particles}
- *   | {type: 'scan', scan: Scan}} Frame
+ *   | {type: 'scan', scan: Scan}
+ *   | {type: 'camera-frame'} & CameraFrame} Frame
  */
 
 /** @typedef {CellRect & {cells: Int8Array}} DeltaTile */
@@ -95,6 +108,7 @@ export function decodeFrame(buf) {
     case FRAME_DELTA: return { type: 'delta', ...decodeDelta(buf) };
     case FRAME_PARTICLES: return { type: 'particles', particles: decodeParticles(buf) };
     case FRAME_SCAN: return { type: 'scan', scan: decodeScan(buf) };
+    case FRAME_CAMERA: return { type: 'camera-frame', ...decodeCameraFrame(buf) };
     default: throw new FrameError(`unknown frame type ${type}`);
   }
 }
@@ -204,6 +218,135 @@ export function decodeScan(buf) {
     anglesRad,
     rangesM,
   };
+}
+
+/**
+ * Type 5: the header, u32 `seq`, then the JPEG to the end of the frame.
+ * @param {ArrayBuffer} buf
+ * @returns {CameraFrame}
+ */
+export function decodeCameraFrame(buf) {
+  expectAtLeast(buf, CAMERA_HEADER_BYTES, 'camera frame header');
+  const seq = new DataView(buf).getUint32(4, true);
+  return { seq, jpeg: new Uint8Array(buf, CAMERA_HEADER_BYTES) };
+}
+
+/**
+ * Whether a camera message's `seq` (up to 2^53) is the one a binary frame carries (its low 32
+ * bits).
+ * @param {number} messageSeq
+ * @param {number} frameSeq
+ */
+export function sameCameraSeq(messageSeq, frameSeq) {
+  return messageSeq % 2 ** 32 === frameSeq;
+}
+
+/**
+ * A landmark as the page uses it, whatever the server's spelling.
+ * @typedef {object} Landmark
+ * @property {number} id
+ * @property {'crate' | 'cone'} kind
+ * @property {number[]} tagIds a crate's tags (empty for a cone)
+ * @property {string | null} colour lower case: a cone's, or the cone on a crate (null: none seen)
+ * @property {number} x map frame, m
+ * @property {number} y map frame, m
+ * @property {number} stdM standard deviation of the position, m (NaN when not given)
+ * @property {number} sightings
+ * @property {boolean} confirmed
+ */
+
+/**
+ * `GET /api/landmarks`, the `landmarks` stream's object.
+ * @typedef {{frames: number, landmarks: Landmark[], report: string[]}} Landmarks
+ */
+
+/**
+ * Makes one landmark of the server's JSON into a `Landmark`, or null when it has no position.
+ * Takes `{"kind": {"crate": {"tag_ids", "colour"}}}` or `{"cone": {"colour"}}` (any case), or
+ * `"kind": "crate"` with the fields beside it; `mean` as `[x, y]` or `{x, y}` (or `position`);
+ * `std_m`, or `std`, or the largest axis of a 2 × 2 `covariance`.
+ * @param {any} raw
+ * @returns {Landmark | null}
+ */
+export function decodeLandmark(raw) {
+  if (!raw || typeof raw !== 'object') return null;
+  const xy = point(raw.mean ?? raw.position ?? raw.centre ?? raw.center ?? raw);
+  if (!xy) return null;
+  /** @type {any} */
+  let fields = raw;
+  let kind = '';
+  if (typeof raw.kind === 'string') {
+    kind = raw.kind.toLowerCase();
+  } else if (raw.kind && typeof raw.kind === 'object') {
+    const key = Object.keys(raw.kind)[0] ?? '';
+    if (typeof raw.kind.type === 'string' || typeof raw.kind.kind === 'string') {
+      kind = (raw.kind.type ?? raw.kind.kind).toLowerCase();
+      fields = { ...raw, ...raw.kind };
+    } else {
+      kind = key.toLowerCase();
+      fields = { ...raw, ...(typeof raw.kind[key] === 'object' ? raw.kind[key] : { colour: raw.kind[key] }) };
+    }
+  }
+  const tags = fields.tag_ids ?? fields.tags ?? (fields.tag_id ?? fields.tag) ?? [];
+  const tagIds = (Array.isArray(tags) ? tags : [tags]).map(Number).filter(Number.isFinite);
+  const colour = fields.colour ?? fields.color ?? fields.cone ?? null;
+  const cov = raw.covariance ?? raw.cov;
+  const std = raw.std_m ?? raw.std ?? raw.sigma_m ?? (cov ? Math.sqrt(largestEigenvalue(cov)) : NaN);
+  return {
+    id: Number(raw.id ?? raw.landmark_id ?? NaN),
+    kind: kind === 'cone' ? 'cone' : 'crate',
+    tagIds,
+    colour: typeof colour === 'string' ? colour.toLowerCase() : null,
+    x: xy[0],
+    y: xy[1],
+    stdM: Number(std),
+    sightings: Number(raw.sightings ?? raw.count ?? raw.observations ?? 0),
+    confirmed: !!raw.confirmed,
+  };
+}
+
+/**
+ * The landmarks' object of the stream or `GET /api/landmarks`, landmarks without a position
+ * left out.
+ * @param {any} raw
+ * @returns {Landmarks}
+ */
+export function decodeLandmarks(raw) {
+  /** @type {Landmark[]} */
+  const landmarks = [];
+  for (const l of Array.isArray(raw?.landmarks) ? raw.landmarks : []) {
+    const d = decodeLandmark(l);
+    if (d) landmarks.push(d);
+  }
+  return {
+    frames: Number(raw?.frames ?? 0),
+    landmarks,
+    report: Array.isArray(raw?.report) ? raw.report.map(String) : [],
+  };
+}
+
+/**
+ * `[x, y]` or `{x, y}` as `[x, y]`, or null when it is neither (or not finite).
+ * @param {unknown} p
+ * @returns {[number, number] | null}
+ */
+export function point(p) {
+  const v = /** @type {any} */ (p);
+  const xy = Array.isArray(v) ? [v[0], v[1]] : v && typeof v === 'object' ? [v.x, v.y] : [];
+  return typeof xy[0] === 'number' && typeof xy[1] === 'number' && Number.isFinite(xy[0]) && Number.isFinite(xy[1])
+    ? [xy[0], xy[1]] : null;
+}
+
+/**
+ * The larger eigenvalue of a symmetric 2 × 2 matrix, given as `[[a, b], [b, d]]` or flat
+ * `[a, b, b, d]` (or `[a, b, d]`).
+ * @param {any} m
+ */
+function largestEigenvalue(m) {
+  const f = Array.isArray(m) ? m.flat() : [];
+  const [a, b, d] = f.length === 3 ? f : [f[0], f[1], f[3]];
+  if (![a, b, d].every((v) => typeof v === 'number')) return NaN;
+  return (a + d) / 2 + Math.sqrt(((a - d) / 2) ** 2 + b * b);
 }
 
 /**

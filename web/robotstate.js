@@ -1,12 +1,13 @@
 // @ts-check
 /**
  * What the page knows about the robot: the newest value of every stream, the map with its
- * deltas applied, the trails and the telemetry history. Fed the WebSocket's messages, as text or
- * as binary frames; no DOM.
+ * deltas applied, the trails and the telemetry history, the landmarks, and the newest camera
+ * frame paired with what perception found on it. Fed the WebSocket's messages, as text or as
+ * binary frames; no DOM.
  * @module
  */
 
-import { FrameError, STREAMS, applyDelta, decodeFrame } from './protocol.js';
+import { FrameError, STREAMS, applyDelta, decodeFrame, decodeLandmarks, sameCameraSeq } from './protocol.js';
 import { RateMeter } from './rates.js';
 import { TelemetryBuffer } from './telemetry.js';
 import { Trail } from './trail.js';
@@ -21,10 +22,22 @@ import { compose, mapFromOdom } from './geometry.js';
 /** @typedef {import('./types.js').PidSettings} PidSettings */
 /** @typedef {import('./types.js').TextMessage} TextMessage */
 /** @typedef {import('./types.js').Frontier} Frontier */
+/** @typedef {import('./types.js').CameraInfo} CameraInfo */
+/** @typedef {import('./protocol.js').Landmarks} Landmarks */
 /** @typedef {typeof STREAMS[number]} Stream */
 
 const TRAIL_POINTS = 20000;
 const TRAIL_STEP_M = 0.01;
+
+/**
+ * The newest camera frame: its JPEG, and what perception found on it (null when the frame came
+ * without its `camera` message, or after another one).
+ * @typedef {object} CameraShot
+ * @property {number} seq
+ * @property {Uint8Array<ArrayBuffer>} jpeg
+ * @property {CameraInfo | null} info
+ * @property {number} receivedMs
+ */
 
 /**
  * @typedef {object} StateEvents
@@ -34,6 +47,8 @@ const TRAIL_STEP_M = 0.01;
  * @property {number} telemetry samples added
  * @property {Pose[]} path
  * @property {Frontier[]} frontiers
+ * @property {Landmarks} landmarks
+ * @property {CameraShot} camera a frame arrived (only the newest is kept)
  * @property {{code: string, message: string}} error an error message from the server
  * @property {string} desync a delta did not fit the map held: a fresh keyframe is needed
  */
@@ -64,6 +79,14 @@ export class RobotState {
     this.pid = null;
     /** @type {Frontier[] | null} null until the server streams frontiers */
     this.frontiers = null;
+    /** @type {Landmarks | null} null until the server sends its landmarks */
+    this.landmarks = null;
+    /** @type {CameraInfo | null} the newest camera message, waiting for its frame */
+    this.cameraInfo = null;
+    /** @type {CameraShot | null} */
+    this.camera = null;
+    /** Camera frames received. */
+    this.cameraFrames = 0;
     /** Paths streamed so far: a goal's REST answer older than the latest is not drawn. */
     this.pathRevision = 0;
     this.telemetry = new TelemetryBuffer();
@@ -159,6 +182,13 @@ export class RobotState {
         this.revision++;
         this.#emit('frontiers', msg.frontiers);
         break;
+      case 'landmarks':
+        this.rates.landmarks.add(nowMs);
+        this.setLandmarks(msg.landmarks);
+        break;
+      case 'camera':
+        this.cameraInfo = msg.camera;
+        break;
       case 'error':
         this.#emit('error', msg.error);
         break;
@@ -216,7 +246,27 @@ export class RobotState {
         this.scan = frame.scan;
         this.revision++;
         break;
+      case 'camera-frame': {
+        this.rates.camera.add(nowMs);
+        const info = this.cameraInfo && sameCameraSeq(this.cameraInfo.seq, frame.seq) ? this.cameraInfo : null;
+        this.cameraInfo = null;
+        // Only the newest: the previous frame's buffer is let go here.
+        this.camera = { seq: frame.seq, jpeg: frame.jpeg, info, receivedMs: nowMs };
+        this.cameraFrames++;
+        this.#emit('camera', this.camera);
+        break;
+      }
     }
+  }
+
+  /**
+   * Sets the landmarks from the stream's object or `GET /api/landmarks`.
+   * @param {unknown} raw
+   */
+  setLandmarks(raw) {
+    this.landmarks = decodeLandmarks(raw);
+    this.revision++;
+    this.#emit('landmarks', this.landmarks);
   }
 
   /**

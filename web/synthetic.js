@@ -6,7 +6,7 @@
  * @module
  */
 
-import { FRAME_DELTA, FRAME_KEYFRAME, FRAME_PARTICLES, FRAME_SCAN } from './protocol.js';
+import { FRAME_CAMERA, FRAME_DELTA, FRAME_KEYFRAME, FRAME_PARTICLES, FRAME_SCAN } from './protocol.js';
 import { OCCUPIED_LOG_ODDS, cellIndexAt } from './grid.js';
 
 /** @typedef {import('./protocol.js').GridMap} GridMap */
@@ -91,6 +91,21 @@ export function encodeScan(poseInMap, anglesRad, rangesM) {
     v.setFloat32(20 + 8 * i, anglesRad[i], true);
     v.setFloat32(24 + 8 * i, rangesM[i], true);
   }
+  return buf;
+}
+
+/**
+ * A camera frame (type 5): the header, the low 32 bits of `seq`, the JPEG.
+ * @param {number} seq
+ * @param {Uint8Array} jpeg
+ * @returns {ArrayBuffer}
+ */
+export function encodeCameraFrame(seq, jpeg) {
+  const buf = new ArrayBuffer(8 + jpeg.length);
+  const v = new DataView(buf);
+  v.setUint8(0, FRAME_CAMERA);
+  v.setUint32(4, seq % 2 ** 32, true);
+  new Uint8Array(buf, 8).set(jpeg);
   return buf;
 }
 

@@ -100,12 +100,52 @@
 /** The settings of GET /api/pid: nested objects of numbers, strings and booleans. @typedef {{[key: string]: any}} PidSettings */
 
 /**
+ * A tag the camera saw.
+ * @typedef {object} SeenTag
+ * @property {number} id
+ * @property {number} hamming bits corrected
+ * @property {number} decision_margin
+ * @property {[number, number]} center_px
+ * @property {Array<[number, number]>} corners_px four corners, px (image y down)
+ * @property {object | null} pose its pose in the camera frame, when it could be solved
+ * @property {[number, number] | null} crate_centre the crate it puts in the map (it was close and sure enough to be a sighting)
+ */
+
+/**
+ * A cone the camera saw.
+ * @typedef {object} SeenCone
+ * @property {string} colour blue, yellow, red or green
+ * @property {[number, number, number, number]} bbox_px x0, y0, x1, y1
+ * @property {[number, number]} base_px
+ * @property {number} area_px
+ * @property {number} confidence 0…1
+ * @property {number | null} on_tag the crate it stands on, by one of its tags
+ * @property {[number, number] | null} position where it stands in the map (a cone on the floor)
+ */
+
+/**
+ * The `camera` stream's object and `GET /api/camera`: what perception found on a frame.
+ * @typedef {object} CameraInfo
+ * @property {number} seq up by one per frame processed
+ * @property {number} time_us robot time the frame was taken
+ * @property {string} camera `sim` or the device
+ * @property {number} width px
+ * @property {number} height px
+ * @property {number} process_ms detection and placement time
+ * @property {SeenTag[]} tags
+ * @property {SeenCone[]} cones
+ * @property {number} sightings given to the landmark map
+ */
+
+/**
  * @typedef {{type: 'pose', pose: {pose: Pose, odometry: Pose, truth: Pose | null, time_us: number, published_us: number}}
  *   | {type: 'status', status: Status}
  *   | {type: 'path', path: Pose[]}
  *   | {type: 'telemetry', samples: TelemetrySample[]}
  *   | {type: 'pid', pid: PidSettings}
  *   | {type: 'frontiers', frontiers: Frontier[]}
+ *   | {type: 'landmarks', landmarks: unknown}
+ *   | {type: 'camera', camera: CameraInfo}
  *   | {type: 'error', error: {code: string, message: string}}} TextMessage
  */
 

@@ -5,9 +5,10 @@
 import { describe, it } from 'node:test';
 import assert from 'node:assert/strict';
 import {
-  FrameError, applyDelta, decodeDelta, decodeFrame, decodeKeyframe, decodeParticles, decodeScan, frameType,
+  FrameError, STREAMS, applyDelta, decodeCameraFrame, decodeDelta, decodeFrame, decodeKeyframe, decodeLandmark,
+  decodeLandmarks, decodeParticles, decodeScan, frameType, point, sameCameraSeq,
 } from '../../../web/protocol.js';
-import { encodeDelta, encodeKeyframe, encodeParticles, encodeScan, syntheticMaze } from '../../../web/synthetic.js';
+import { encodeCameraFrame, encodeDelta, encodeKeyframe, encodeParticles, encodeScan, syntheticMaze } from '../../../web/synthetic.js';
 
 /** A 3 × 2 keyframe written byte by byte from the table in docs/api.md. */
 function handMadeKeyframe() {
@@ -126,5 +127,92 @@ describe('particles and scans', () => {
     new DataView(odd).setUint8(0, 9);
     assert.throws(() => decodeFrame(odd), FrameError);
     assert.throws(() => frameType(new ArrayBuffer(2)), FrameError);
+  });
+});
+
+describe('camera frames', () => {
+  it('type 5 decodes its seq and the JPEG to the end, without copying', () => {
+    const buf = new ArrayBuffer(8 + 5);
+    const v = new DataView(buf);
+    v.setUint8(0, 5);
+    v.setUint32(4, 0x01020304, true);
+    new Uint8Array(buf, 8).set([0xff, 0xd8, 0xff, 0xd9, 7]);
+    const f = decodeCameraFrame(buf);
+    assert.equal(f.seq, 0x01020304);
+    assert.deepEqual([...f.jpeg], [0xff, 0xd8, 0xff, 0xd9, 7]);
+    assert.equal(f.jpeg.buffer, buf);
+    const d = decodeFrame(buf);
+    assert.equal(d.type, 'camera-frame');
+    assert.equal(d.type === 'camera-frame' && d.seq, 0x01020304);
+    assert.deepEqual(decodeCameraFrame(encodeCameraFrame(9, new Uint8Array([1, 2]))).seq, 9);
+  });
+
+  it('an empty JPEG is a frame; a frame without its seq is refused', () => {
+    assert.equal(decodeCameraFrame(encodeCameraFrame(1, new Uint8Array(0))).jpeg.length, 0);
+    assert.throws(() => decodeCameraFrame(encodeCameraFrame(1, new Uint8Array(0)).slice(0, 7)), FrameError);
+  });
+
+  it('the message\'s seq matches the frame\'s low 32 bits', () => {
+    assert.ok(sameCameraSeq(12, 12));
+    assert.ok(sameCameraSeq(2 ** 32 + 5, 5));
+    assert.ok(!sameCameraSeq(13, 12));
+  });
+
+  it('the streams include landmarks and camera, as the server lists them', () => {
+    assert.deepEqual([...STREAMS], ['status', 'pose', 'map', 'particles', 'scan', 'path', 'telemetry', 'pid', 'frontiers', 'landmarks', 'camera']);
+  });
+});
+
+describe('landmarks', () => {
+  it('decode the documented shape: a crate with its tags and cone colour, a cone', () => {
+    const crate = decodeLandmark({
+      id: 3, kind: { crate: { tag_ids: [1, 2], colour: 'red' } }, mean: [14.4, 10], std_m: 0.004, sightings: 12, confirmed: true,
+    });
+    assert.deepEqual(crate, {
+      id: 3, kind: 'crate', tagIds: [1, 2], colour: 'red', x: 14.4, y: 10, stdM: 0.004, sightings: 12, confirmed: true,
+    });
+    const cone = decodeLandmark({ id: 4, kind: { cone: { colour: 'blue' } }, mean: [1, 2], std_m: 0.02, sightings: 2, confirmed: false });
+    assert.equal(cone?.kind, 'cone');
+    assert.equal(cone?.colour, 'blue');
+    assert.deepEqual(cone?.tagIds, []);
+    assert.equal(cone?.confirmed, false);
+    const uncoloured = decodeLandmark({ id: 5, kind: { crate: { tag_ids: [7], colour: null } }, mean: [0, 0], std_m: 0.01, sightings: 1, confirmed: false });
+    assert.equal(uncoloured?.colour, null);
+  });
+
+  it('take the other spellings: {x, y}, a kind string, serde\'s variant names, a covariance', () => {
+    const a = decodeLandmark({ id: 1, kind: 'Cone', colour: 'Yellow', mean: { x: 1.5, y: -2 }, std: 0.1, sightings: 3, confirmed: true });
+    assert.deepEqual([a?.kind, a?.colour, a?.x, a?.y, a?.stdM], ['cone', 'yellow', 1.5, -2, 0.1]);
+    const b = decodeLandmark({ id: 2, kind: { Crate: { tag_ids: [4], colour: 'Green' } }, position: [3, 4], covariance: [[0.04, 0], [0, 0.01]], sightings: 5 });
+    assert.deepEqual([b?.kind, b?.tagIds, b?.colour, b?.x, b?.y], ['crate', [4], 'green', 3, 4]);
+    assert.ok(Math.abs((b?.stdM ?? 0) - 0.2) < 1e-12);
+    assert.equal(b?.confirmed, false);
+    const c = decodeLandmark({ id: 6, kind: { type: 'crate', tag_id: 9 }, mean: [0, 1], std_m: 0.01, sightings: 1 });
+    assert.deepEqual(c?.tagIds, [9]);
+    const d = decodeLandmark({ id: 7, kind: { cone: 'red' }, mean: [0, 1] });
+    assert.equal(d?.colour, 'red');
+    assert.ok(Number.isNaN(d?.stdM));
+  });
+
+  it('without a position there is no landmark, and the set keeps the rest', () => {
+    assert.equal(decodeLandmark({ id: 1, kind: 'cone' }), null);
+    assert.equal(decodeLandmark({ id: 1, mean: [NaN, 1] }), null);
+    assert.equal(decodeLandmark(null), null);
+    const set = decodeLandmarks({
+      frames: 40,
+      landmarks: [{ id: 1, mean: [1, 1], kind: 'cone', colour: 'red' }, { id: 2 }],
+      report: ['Pos: (14.4, 10.0), ID: 1 & 2, Color: Red'],
+    });
+    assert.equal(set.frames, 40);
+    assert.deepEqual(set.landmarks.map((l) => l.id), [1]);
+    assert.deepEqual(set.report, ['Pos: (14.4, 10.0), ID: 1 & 2, Color: Red']);
+    assert.deepEqual(decodeLandmarks(undefined), { frames: 0, landmarks: [], report: [] });
+  });
+
+  it('points are [x, y] or {x, y}', () => {
+    assert.deepEqual(point([1, 2]), [1, 2]);
+    assert.deepEqual(point({ x: 1, y: 2 }), [1, 2]);
+    assert.equal(point([1]), null);
+    assert.equal(point('1,2'), null);
   });
 });

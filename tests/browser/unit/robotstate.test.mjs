@@ -4,7 +4,7 @@
 import { describe, it } from 'node:test';
 import assert from 'node:assert/strict';
 import { RobotState } from '../../../web/robotstate.js';
-import { encodeDelta, encodeKeyframe, encodeParticles, syntheticMaze } from '../../../web/synthetic.js';
+import { encodeCameraFrame, encodeDelta, encodeKeyframe, encodeParticles, syntheticMaze } from '../../../web/synthetic.js';
 
 /**
  * @param {{x: number, y: number, theta: number}} pose
@@ -83,5 +83,58 @@ describe('robot state', () => {
     assert.equal(s.frontiers, null, 'no frontiers before the server streams them');
     s.handleText(JSON.stringify({ type: 'frontiers', frontiers: [{ x: 1, y: 2, size_m: 0.4, path_distance_m: 3 }] }));
     assert.equal(/** @type {any} */ (s).frontiers.length, 1);
+  });
+
+  it('pairs a camera frame with the message of its seq, and keeps only the newest', () => {
+    const s = new RobotState();
+    /** @type {Array<number | null>} */
+    const shots = [];
+    s.on('camera', (shot) => shots.push(shot.info?.seq ?? null));
+    const info = (/** @type {number} */ seq) => JSON.stringify({
+      type: 'camera', camera: { seq, time_us: 1, camera: 'sim', width: 640, height: 480, process_ms: 3, tags: [], cones: [], sightings: 0 },
+    });
+    s.handleText(info(7));
+    s.handleBinary(encodeCameraFrame(7, new Uint8Array([0xff, 0xd8])));
+    assert.equal(s.camera?.info?.width, 640);
+    assert.deepEqual([...(s.camera?.jpeg ?? [])], [0xff, 0xd8]);
+    // A frame whose message went missing is shown without detections, not with another frame's.
+    s.handleText(info(8));
+    s.handleBinary(encodeCameraFrame(9, new Uint8Array([1])));
+    assert.equal(s.camera?.seq, 9);
+    assert.equal(s.camera?.info, null);
+    // Nor is a message used twice.
+    s.handleBinary(encodeCameraFrame(8, new Uint8Array([1])));
+    assert.equal(s.camera?.info, null);
+    // The seq past 2^32 still pairs.
+    s.handleText(info(2 ** 32 + 3));
+    s.handleBinary(encodeCameraFrame(3, new Uint8Array([1])));
+    const shot = /** @type {import('../../../web/robotstate.js').CameraShot} */ (s.camera);
+    assert.equal(shot.info?.seq, 2 ** 32 + 3);
+    assert.deepEqual(shots, [7, null, null, 2 ** 32 + 3]);
+    assert.equal(s.cameraFrames, 4);
+    s.handleBinary(encodeCameraFrame(1, new Uint8Array(0)).slice(0, 6));
+    assert.equal(s.badFrames, 1);
+  });
+
+  it('keeps the landmarks, decoded, and redraws for them', () => {
+    const s = new RobotState();
+    assert.equal(s.landmarks === null, true, "no landmarks before the server sends them");
+    /** @type {number[]} */
+    const counts = [];
+    s.on('landmarks', (l) => counts.push(l.landmarks.length));
+    const r0 = s.revision;
+    s.handleText(JSON.stringify({
+      type: 'landmarks',
+      landmarks: {
+        frames: 3,
+        landmarks: [{ id: 1, kind: { crate: { tag_ids: [1, 2], colour: 'red' } }, mean: [1, 2], std_m: 0.01, sightings: 4, confirmed: true }],
+        report: ['Pos: (1.0, 2.0), ID: 1 & 2, Color: Red'],
+      },
+    }));
+    assert.equal(s.landmarks?.landmarks[0].tagIds.join(), '1,2');
+    assert.deepEqual(s.landmarks?.report, ['Pos: (1.0, 2.0), ID: 1 & 2, Color: Red']);
+    assert.ok(s.revision > r0);
+    s.setLandmarks({ frames: 4, landmarks: [], report: [] });
+    assert.deepEqual(counts, [1, 0]);
   });
 });
