@@ -133,6 +133,11 @@ export class Api {
    */
   putMap(mapText) { return this.request('PUT', '/api/map', { text: mapText }); }
 
+  /** @returns {Promise<import('./types.js').CameraInfo>} 404 `no_frame` without a camera */
+  camera() { return this.request('GET', '/api/camera'); }
+  /** @returns {Promise<unknown>} the landmarks, as protocol.js's decodeLandmarks takes them */
+  landmarks() { return this.request('GET', '/api/landmarks'); }
+
   startExploration() { return this.request('POST', '/api/exploration/start'); }
   stopExploration() { return this.request('POST', '/api/exploration/stop'); }
 }

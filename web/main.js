@@ -17,6 +17,7 @@ import { setupTuning } from './tunepanel.js';
 import { setupSlam } from './slampanel.js';
 import { setupExploration } from './explorepanel.js';
 import { setupStatusBar } from './statusbar.js';
+import { setupCamera } from './camerapanel.js';
 import { resumeLive, runBenchmark } from './bench.js';
 import { STREAMS } from './protocol.js';
 
@@ -116,6 +117,7 @@ setupDrive(app);
 setupExploration(app);
 const tuning = setupTuning(app);
 const slam = setupSlam(app);
+const camera = setupCamera(app);
 const statusBar = setupStatusBar(app);
 setupMapControls();
 setupTabs();
@@ -167,6 +169,7 @@ function frame(nowMs) {
   mapView.render(nowMs);
   tuning.render(nowMs);
   slam.render(nowMs);
+  camera.render(nowMs);
   statusBar.render(nowMs);
   requestAnimationFrame(frame);
 }

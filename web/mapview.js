@@ -13,7 +13,7 @@ import { knownBounds, mapBounds, worldToCell, cellInMap, cellState } from './gri
 import { dragHeading } from './geometry.js';
 import { HeatImage, MapImage } from './mapimage.js';
 import {
-  COLOURS, drawArrow, drawFrontiers, drawGoal, drawGrid, drawParticles, drawPath, drawRobot,
+  COLOURS, drawArrow, drawFrontiers, drawGoal, drawGrid, drawLandmarks, drawParticles, drawPath, drawRobot,
   drawScaleBar, drawScan, drawTrail,
 } from './overlays.js';
 
@@ -21,13 +21,14 @@ import {
 /** @typedef {import('./viewport.js').View} View */
 /** @typedef {import('./protocol.js').Pose} Pose */
 
-/** @typedef {'grid' | 'heat' | 'particles' | 'scan' | 'path' | 'goal' | 'robot' | 'truth' | 'trailSlam' | 'trailOdometry' | 'trailTruth' | 'frontiers'} Layer */
+/** @typedef {'grid' | 'heat' | 'particles' | 'scan' | 'path' | 'goal' | 'robot' | 'truth' | 'trailSlam' | 'trailOdometry' | 'trailTruth' | 'frontiers' | 'landmarks'} Layer */
 /** @typedef {'fit' | 'follow' | 'free'} ViewMode */
 
 /** @type {Record<Layer, boolean>} */
 export const DEFAULT_LAYERS = {
   grid: true, heat: false, particles: true, scan: true, path: true, goal: true, robot: true,
   truth: false, trailSlam: true, trailOdometry: false, trailTruth: false, frontiers: true,
+  landmarks: true,
 };
 
 /** A press that moves less than this is a click, px. */
@@ -216,6 +217,7 @@ export class MapView {
     if (layers.particles && state.particles) drawParticles(ctx, T, state.particles);
     if (layers.scan && state.scan) drawScan(ctx, T, state.scan, this.scanStyle);
     if (layers.frontiers && state.frontiers) drawFrontiers(ctx, T, state.frontiers);
+    if (layers.landmarks && state.landmarks) drawLandmarks(ctx, T, state.landmarks.landmarks);
     if (layers.path) drawPath(ctx, T, state.path);
     const nav = state.status?.navigation;
     if (layers.goal && nav?.goal && nav.state === 'following') {

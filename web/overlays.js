@@ -6,12 +6,14 @@
  */
 
 import { gridSpacingM, scaleBar } from './viewport.js';
+import { landmarkStyle } from './perception.js';
 
 /** @typedef {import('./protocol.js').Pose} Pose */
 /** @typedef {import('./protocol.js').Particles} Particles */
 /** @typedef {import('./protocol.js').Scan} Scan */
 /** @typedef {import('./trail.js').Trail} Trail */
 /** @typedef {import('./grid.js').Bounds} Bounds */
+/** @typedef {import('./protocol.js').Landmark} Landmark */
 
 /**
  * World → screen: sx = ox + k·x, sy = oy − k·y.
@@ -156,6 +158,54 @@ export function drawFrontiers(ctx, T, frontiers) {
     ctx.fillStyle = '#005f73';
     ctx.fillText(`${f.size_m.toFixed(1)} m`, sx + 11, sy);
   }
+}
+
+/**
+ * Landmarks: crates as squares of their size, filled with the colour of the cone on them when
+ * one was seen and labelled with their tags; drop-off cones as circles in their colour; each
+ * with a dashed circle of twice its standard deviation. Tentative ones are faded. Confirmed
+ * ones are drawn last, on top.
+ * @param {CanvasRenderingContext2D} ctx
+ * @param {T} T
+ * @param {Landmark[]} landmarks
+ */
+export function drawLandmarks(ctx, T, landmarks) {
+  const ordered = [...landmarks].sort((a, b) => Number(a.confirmed) - Number(b.confirmed));
+  ctx.font = '600 11px system-ui, sans-serif';
+  ctx.textBaseline = 'middle';
+  for (const l of ordered) {
+    const s = landmarkStyle(l, T.k);
+    const sx = T.ox + T.k * l.x, sy = T.oy - T.k * l.y;
+    ctx.globalAlpha = s.alpha;
+    if (s.sigmaPx > 2) {
+      ctx.strokeStyle = s.stroke;
+      ctx.lineWidth = 1;
+      ctx.setLineDash([3, 3]);
+      ctx.beginPath();
+      ctx.arc(sx, sy, s.sigmaPx, 0, 2 * Math.PI);
+      ctx.stroke();
+      ctx.setLineDash([]);
+    }
+    ctx.lineWidth = 2;
+    ctx.strokeStyle = s.stroke;
+    ctx.beginPath();
+    if (s.shape === 'square') ctx.rect(sx - s.halfPx, sy - s.halfPx, 2 * s.halfPx, 2 * s.halfPx);
+    else ctx.arc(sx, sy, s.halfPx, 0, 2 * Math.PI);
+    if (s.fill) {
+      ctx.fillStyle = s.fill;
+      ctx.fill();
+    }
+    ctx.stroke();
+    if (s.label) {
+      const x = sx + s.halfPx + 4;
+      ctx.lineWidth = 3;
+      ctx.strokeStyle = 'rgba(255, 255, 255, 0.85)';
+      ctx.strokeText(s.label, x, sy);
+      ctx.fillStyle = '#3b2a12';
+      ctx.fillText(s.label, x, sy);
+    }
+  }
+  ctx.globalAlpha = 1;
 }
 
 /**

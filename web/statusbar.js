@@ -99,6 +99,7 @@ export function setupStatusBar(app) {
     }
     const r = state.rates;
     setText(rates, `per s: pose ${fmt(r.pose.rate(nowMs), 0)}, scan ${fmt(r.scan.rate(nowMs), 0)}, map ${fmt(r.map.rate(nowMs), 1)}, particles ${fmt(r.particles.rate(nowMs), 0)}` +
+      (state.cameraFrames ? `, camera ${fmt(r.camera.rate(nowMs), 0)}` : '') +
       (state.badFrames ? ` · ${state.badFrames} bad frames` : ''));
     const rs = app.mapView.renderStats();
     setText(renderEl, `${fmt(fps, 0)} fps, draw ${fmt(rs.meanMs, 1)} ms`);
