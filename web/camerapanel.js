@@ -145,10 +145,10 @@ export function setupCamera(app) {
       getSelection()?.removeAllRanges();
       getSelection()?.addRange(range);
       const copied = document.execCommand('copy');
-      setText(copyStatus, copied ? `Copied ${lines} lines` : 'Selected: press Ctrl+C to copy');
+      setText(copyStatus, copied ? `Copied ${count(lines, 'line')}` : 'Selected: press Ctrl+C to copy');
       return;
     }
-    setText(copyStatus, `Copied ${lines} lines`);
+    setText(copyStatus, `Copied ${count(lines, 'line')}`);
   });
 
   let lastInfoMs = -Infinity;
