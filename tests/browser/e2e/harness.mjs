@@ -28,12 +28,13 @@ export const VIEWPORT = { width: 1280, height: 800 };
 /**
  * Starts `botlab serve --bind 127.0.0.1:0 --speed N` and reads its address from the first line.
  * `BOTLAB_WEB_DIR=web` serves the dashboard from disk instead of the copy in the binary.
- * @param {{speed: number, token?: string, bind?: string, timeoutMs?: number}} options
+ * @param {{speed: number, token?: string, bind?: string, world?: string, timeoutMs?: number}} options
  * @returns {Promise<Server>}
  */
-export async function startServer({ speed, token, bind = '127.0.0.1:0', timeoutMs = 15000 }) {
+export async function startServer({ speed, token, bind = '127.0.0.1:0', world, timeoutMs = 15000 }) {
   const args = ['serve', '--bind', bind, '--speed', String(speed)];
   if (token) args.push('--token', token);
+  if (world) args.push('--world', world);
   if (process.env.BOTLAB_WEB_DIR) args.push('--web-dir', path.resolve(REPO, process.env.BOTLAB_WEB_DIR));
   const child = spawn(BINARY, args, { stdio: ['ignore', 'pipe', 'pipe'] });
   /** @type {string[]} */
