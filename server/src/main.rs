@@ -187,6 +187,9 @@ enum Command {
     /// crowd, a request flood and oversized bodies and messages; the e-stop's latency and the
     /// server's memory throughout.
     LoadTest(cli::load_test::LoadTestCli),
+    /// Perception on the simulator's rendered pixels: time per frame, crate-centre error over
+    /// seeded views, false landmark reports over whole explorations.
+    VisionBench(cli::vision_bench::VisionBenchCli),
     /// The serial link end to end: `serve --serial --lidar` on an `emulate` child; command
     /// latency to the Pico's tick, telemetry throughput at 220 Hz, the server's CPU.
     LinkBench {
@@ -413,6 +416,7 @@ fn main() -> ExitCode {
             json,
         } => cli::ws_bench::run(clients, seconds, json),
         Command::LoadTest(cli) => cli::load_test::run(cli),
+        Command::VisionBench(cli) => cli::vision_bench::run(cli),
         Command::LinkBench { seconds, json } => cli::link_bench::run(seconds, json),
         Command::AstarTest { dir, repeats, json } => cli::astar_test::run(&dir, repeats, json),
         Command::Movingai { map, scen, json } => cli::movingai::run(&map, &scen, json),

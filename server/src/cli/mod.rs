@@ -14,6 +14,7 @@ mod sim_robot;
 pub mod slam;
 pub mod square;
 pub mod step_response;
+pub mod vision_bench;
 pub mod ws_bench;
 
 /// A child process, killed and reaped when dropped: a benchmark's server or emulator.
