@@ -63,6 +63,7 @@ export function setupCamera(app) {
   const summary = byId('landmark-summary');
   const report = byId('landmark-report');
   const copyStatus = byId('report-status');
+  const copyButton = /** @type {HTMLButtonElement} */ (byId('report-copy'));
   const shown = new RateMeter();
   let dirty = false;
   const decoder = new LatestFrameDecoder(
@@ -83,7 +84,7 @@ export function setupCamera(app) {
   function probe() {
     api.camera().then(() => { noCamera = ''; }, (e) => {
       if (!(e instanceof ApiError) || e.status === 0) return;
-      noCamera = e.code === 'no_frame' ? `No camera: ${e.message}.`
+      noCamera = e.code === 'no_frame' ? `No camera: ${e.message.replace(/\.$/, '')}.`
         : e.code === 'not_found' ? 'This server has no camera (GET /api/camera is not found).'
           : `No camera frame (${e.code}: ${e.message}).`;
     });
@@ -131,9 +132,10 @@ export function setupCamera(app) {
     const text = l.report.join('\n');
     if (report.textContent !== text) report.textContent = text;
     report.dataset.lines = String(l.report.length);
+    copyButton.disabled = l.report.length === 0;
   }
 
-  byId('report-copy').addEventListener('click', async () => {
+  copyButton.addEventListener('click', async () => {
     const text = state.landmarks?.report.join('\n') ?? '';
     const lines = state.landmarks?.report.length ?? 0;
     try {

@@ -163,6 +163,7 @@ describe('the camera tab against a scripted server', () => {
     assert.equal(await page.isVisible('#camera-none'), true);
     assert.equal((await canvasState()).frames, 0);
     assert.equal(await page.textContent('#landmark-report'), '');
+    assert.equal(await page.isDisabled('#report-copy'), true, 'Copy with nothing to copy');
     await screenshot(page, 'camera-01-no-camera');
   });
 
