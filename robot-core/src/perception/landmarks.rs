@@ -1121,6 +1121,43 @@ mod tests {
         values[values.len() / 2]
     }
 
+    fn isotropic(std_m: f64) -> Matrix2<f64> {
+        Matrix2::identity() * std_m * std_m
+    }
+
+    fn tag_seen(tag_id: u32, x: f64, y: f64, std_m: f64, cone: Option<ConeColour>) -> Sighting {
+        Sighting::Crate {
+            tag_id,
+            centre: Point2::new(x, y),
+            covariance: isotropic(std_m),
+            cone,
+        }
+    }
+
+    fn crate_at(tag_id: u32, x: f64, y: f64) -> Sighting {
+        tag_seen(tag_id, x, y, 0.01, None)
+    }
+
+    fn cone_at(colour: ConeColour, x: f64, y: f64) -> Sighting {
+        Sighting::Cone {
+            colour,
+            position: Point2::new(x, y),
+            covariance: isotropic(0.01),
+        }
+    }
+
+    /// Each of `frames`, half a second apart, sees `sightings` twice.
+    fn feed(map: &mut LandmarkMap, frames: std::ops::Range<u64>, sightings: &[Sighting]) {
+        for frame in frames {
+            let twice: Vec<Sighting> = sightings.iter().chain(sightings).copied().collect();
+            map.update(frame, frame as f64 * 0.5, &twice);
+        }
+    }
+
+    fn default_map() -> LandmarkMap {
+        LandmarkMap::new(LandmarkConfig::default()).expect("default config")
+    }
+
     #[test]
     fn crates_driven_past_are_confirmed_once_each_with_both_ids_and_their_colour() {
         let mut errors = Vec::new();
@@ -1166,5 +1203,335 @@ mod tests {
             median(shifts) < 0.002 && worst < 0.006,
             "worst shift {worst} m"
         );
+    }
+
+    #[test]
+    fn a_tag_seen_in_only_two_frames_is_never_confirmed_and_is_then_forgotten() {
+        let mut map = default_map();
+        for frame in [0, 1] {
+            map.update(frame, frame as f64 * 2.0, &[crate_at(42, 1.0, 1.0); 6]);
+        }
+        let l = &map.landmarks()[0];
+        assert!(!l.confirmed && l.sightings == 12 && l.frames == 2, "{l:?}");
+        map.update(2, 12.1, &[]);
+        assert!(map.landmarks().is_empty());
+        assert_eq!(map.stats().forgotten, 1);
+        // Its id is not reused.
+        assert_eq!(
+            map.update(3, 12.2, &[crate_at(42, 1.0, 1.0)]),
+            [Outcome::Created(1)]
+        );
+    }
+
+    #[test]
+    fn sightings_of_one_tag_in_one_frame_count_as_one_frame() {
+        let mut map = default_map();
+        let outcomes = map.update(7, 0.0, &[crate_at(3, 1.0, 1.0); 10]);
+        assert_eq!(outcomes[0], Outcome::Created(0));
+        assert!(outcomes[1..].iter().all(|&o| o == Outcome::Fused(0)));
+        let l = &map.landmarks()[0];
+        assert!(!l.confirmed && l.sightings == 10 && l.frames == 1, "{l:?}");
+        map.update(8, 0.3, &[crate_at(3, 1.0, 1.0)]);
+        assert!(!map.landmarks()[0].confirmed);
+        map.update(9, 0.6, &[crate_at(3, 1.0, 1.0)]);
+        let l = &map.landmarks()[0];
+        assert!(l.confirmed && l.frames == 3, "{l:?}");
+    }
+
+    #[test]
+    fn non_finite_or_malformed_sightings_are_refused_not_stored() {
+        let mut map = default_map();
+        let with = |covariance| Sighting::Crate {
+            tag_id: 1,
+            centre: Point2::new(1.0, 1.0),
+            covariance,
+            cone: None,
+        };
+        let bad = [
+            crate_at(1, f64::NAN, 0.0),
+            crate_at(1, 0.0, f64::INFINITY),
+            crate_at(1, 1e6, 0.0),
+            cone_at(ConeColour::Blue, f64::NAN, f64::NAN),
+            with(Matrix2::new(f64::NAN, 0.0, 0.0, 1e-4)),
+            with(Matrix2::new(f64::INFINITY, 0.0, 0.0, 1e-4)),
+            with(-isotropic(0.01)),
+            with(Matrix2::zeros()),
+            with(Matrix2::new(1e-4, 5e-5, -5e-5, 1e-4)),
+            // 1 m along, 0.1 mm across: 10⁴ apart.
+            with(Matrix2::new(1.0, 0.0, 0.0, 1e-8)),
+        ];
+        let outcomes = map.update(0, 0.0, &bad);
+        let position = Outcome::Refused(SightingError::Position);
+        let covariance = Outcome::Refused(SightingError::Covariance);
+        assert_eq!(outcomes[..4], [position; 4]);
+        assert_eq!(outcomes[4..], [covariance; 6]);
+        let late = map.update(1, f64::NAN, &[crate_at(1, 1.0, 1.0)]);
+        assert_eq!(late, [Outcome::Refused(SightingError::Time)]);
+        assert!(map.landmarks().is_empty());
+        assert_eq!(map.stats().refused_invalid, 11);
+    }
+
+    #[test]
+    fn tag_ids_beyond_the_family_are_refused() {
+        let mut map = default_map();
+        let outcomes = map.update(
+            0,
+            0.0,
+            &[
+                crate_at(587, 1.0, 1.0),
+                crate_at(u32::MAX, 1.0, 1.0),
+                crate_at(586, 1.0, 1.0),
+            ],
+        );
+        assert_eq!(
+            outcomes,
+            [
+                Outcome::Refused(SightingError::TagId(587)),
+                Outcome::Refused(SightingError::TagId(u32::MAX)),
+                Outcome::Created(0),
+            ]
+        );
+    }
+
+    #[test]
+    fn a_full_map_refuses_new_landmarks_and_keeps_its_confirmed_ones() {
+        let mut map = LandmarkMap::new(LandmarkConfig {
+            max_landmarks: 3,
+            ..LandmarkConfig::default()
+        })
+        .expect("valid config");
+        feed(
+            &mut map,
+            0..3,
+            &[crate_at(1, 0.0, 0.0), crate_at(2, 5.0, 0.0)],
+        );
+        let tentative = map.update(3, 1.5, &[cone_at(ConeColour::Blue, 2.0, 2.0)]);
+        assert_eq!(tentative, [Outcome::Created(2)]);
+        let more = map.update(
+            4,
+            2.0,
+            &[cone_at(ConeColour::Blue, 3.0, 3.0), crate_at(9, -2.0, 0.0)],
+        );
+        assert_eq!(more, [Outcome::Refused(SightingError::Full(3)); 2]);
+        assert_eq!(map.stats().refused_full, 2);
+        // Long unseen, the tentative cone goes and frees its place; the crates stay.
+        let later = map.update(5, 100.0, &[cone_at(ConeColour::Yellow, 1.0, 1.0)]);
+        assert_eq!(later, [Outcome::Created(3)]);
+        let kept: Vec<(u32, bool)> = map
+            .landmarks()
+            .iter()
+            .map(|l| (l.id, l.confirmed))
+            .collect();
+        assert_eq!(kept, [(0, true), (1, true), (3, false)]);
+    }
+
+    #[test]
+    fn the_report_prints_confirmed_crates_in_centimetres_both_ids_on_one_line() {
+        let mut map = default_map();
+        let red = Some(ConeColour::Red);
+        feed(
+            &mut map,
+            0..3,
+            &[
+                tag_seen(2, 0.144, 0.1, 0.01, red),
+                tag_seen(1, 0.144, 0.1, 0.01, red),
+            ],
+        );
+        map.update(3, 1.5, &[crate_at(5, 1.0, 1.0)]);
+        assert_eq!(
+            map.report_lines(),
+            ["Pos: (14.4, 10.0), ID: 1 & 2, Color: Red"]
+        );
+        let line = report_line(Point2::new(-0.0004, -1.23456), &[7], None);
+        assert_eq!(line, "Pos: (0.0, -123.5), ID: 7, Color: Unknown");
+    }
+
+    #[test]
+    fn confirmed_crates_closer_than_a_crate_are_merged_into_one() {
+        let mut map = LandmarkMap::new(LandmarkConfig {
+            gate_floor_m: 0.0,
+            ..LandmarkConfig::default()
+        })
+        .expect("valid config");
+        // 5 cm apart at 2 mm: too far to join, too close to be two crates.
+        let (one, two) = (
+            tag_seen(1, 1.0, 1.0, 0.002, None),
+            tag_seen(2, 1.05, 1.0, 0.002, None),
+        );
+        feed(&mut map, 0..2, &[one, two]);
+        assert_eq!(map.landmarks().len(), 2);
+        feed(&mut map, 2..3, &[one, two]);
+        let merged = map.landmarks();
+        assert_eq!(merged.len(), 1, "{merged:?}");
+        let l = &merged[0];
+        assert_eq!((l.id, l.sightings, l.confirmed), (0, 12, true));
+        assert_eq!(
+            l.kind,
+            LandmarkKind::Crate {
+                ids: vec![1, 2],
+                colour: None
+            }
+        );
+        assert!((l.mean.x - 1.025).abs() < 1e-9, "{l:?}");
+        assert_eq!(map.stats().merged, 1);
+        assert_eq!(map.update(3, 1.5, &[two])[0], Outcome::Outlier(0));
+    }
+
+    #[test]
+    fn a_crate_first_seen_through_an_outlier_moves_to_where_its_tag_is_seen() {
+        let mut map = default_map();
+        assert_eq!(
+            map.update(0, 0.0, &[crate_at(5, 2.0, 2.0)]),
+            [Outcome::Created(0)]
+        );
+        let outcomes: Vec<Outcome> = (1..=6)
+            .flat_map(|frame| map.update(frame, frame as f64 * 0.2, &[crate_at(5, 1.0, 1.0)]))
+            .collect();
+        let (outlier, fused) = (Outcome::Outlier(0), Outcome::Fused(0));
+        assert_eq!(outcomes, [outlier, outlier, fused, fused, fused, fused]);
+        let l = &map.landmarks()[0];
+        assert!(l.mean.distance_to(Point2::new(1.0, 1.0)) < 1e-9, "{l:?}");
+        assert!(l.confirmed && l.sightings == 6 && l.outliers == 1, "{l:?}");
+    }
+
+    #[test]
+    fn a_new_tag_joins_a_one_tag_crate_within_its_gate_never_a_two_tag_one() {
+        let mut map = default_map();
+        let outcomes = map.update(
+            0,
+            0.0,
+            &[
+                crate_at(1, 1.0, 1.0),
+                crate_at(2, 1.01, 1.0),
+                crate_at(3, 1.0, 1.01),
+                crate_at(4, 3.0, 3.0),
+            ],
+        );
+        use Outcome::{Created, Fused};
+        assert_eq!(outcomes, [Created(0), Fused(0), Created(1), Created(2)]);
+        let ids: Vec<LandmarkKind> = map.landmarks().into_iter().map(|l| l.kind).collect();
+        let crate_of = |ids: Vec<u32>| LandmarkKind::Crate { ids, colour: None };
+        assert_eq!(
+            ids,
+            [crate_of(vec![1, 2]), crate_of(vec![3]), crate_of(vec![4])]
+        );
+    }
+
+    #[test]
+    fn cones_associate_by_colour_and_position() {
+        let mut map = default_map();
+        let outcomes = map.update(
+            0,
+            0.0,
+            &[
+                cone_at(ConeColour::Blue, 0.0, 0.0),
+                cone_at(ConeColour::Yellow, 0.0, 0.0),
+                cone_at(ConeColour::Blue, 2.0, 0.0),
+                cone_at(ConeColour::Blue, 0.01, 0.0),
+                crate_at(1, 2.0, 0.0),
+            ],
+        );
+        use Outcome::{Created, Fused};
+        assert_eq!(
+            outcomes,
+            [Created(0), Created(1), Created(2), Fused(0), Created(3)]
+        );
+    }
+
+    #[test]
+    fn a_crates_colour_needs_a_clear_majority_of_frames() {
+        let config = LandmarkConfig::default();
+        assert_eq!(majority(&[5, 1, 0, 0], &config), Some(ConeColour::Red));
+        assert_eq!(majority(&[0, 8, 0, 2], &config), Some(ConeColour::Green));
+        assert_eq!(majority(&[3, 3, 0, 0], &config), None);
+        assert_eq!(majority(&[0, 6, 0, 4], &config), None);
+        assert_eq!(majority(&[2, 0, 0, 0], &config), None);
+        // Both faces in one frame are one vote.
+        let mut map = default_map();
+        let red = tag_seen(1, 1.0, 1.0, 0.01, Some(ConeColour::Red));
+        feed(&mut map, 0..2, &[red, red]);
+        let colour = |map: &LandmarkMap| match &map.landmarks()[0].kind {
+            LandmarkKind::Crate { colour, .. } => *colour,
+            LandmarkKind::Cone { .. } => None,
+        };
+        assert_eq!(colour(&map), None);
+        feed(&mut map, 2..3, &[red]);
+        assert_eq!(colour(&map), Some(ConeColour::Red));
+    }
+
+    #[test]
+    fn outliers_of_a_confirmed_crate_are_counted_not_fused() {
+        let mut map = default_map();
+        feed(&mut map, 0..3, &[crate_at(1, 1.0, 1.0)]);
+        let before = map.landmarks()[0].clone();
+        assert!(before.confirmed);
+        for frame in 3..10 {
+            assert_eq!(
+                map.update(frame, 2.0, &[crate_at(1, 1.5, 1.0)]),
+                [Outcome::Outlier(0)]
+            );
+        }
+        let after = &map.landmarks()[0];
+        assert_eq!(
+            (after.mean, after.sightings, after.outliers),
+            (before.mean, 6, 7)
+        );
+        assert!(after.confirmed && map.landmarks().len() == 1);
+        assert_eq!(map.stats().outliers, 7);
+    }
+
+    #[test]
+    fn a_sightings_covariance_grows_with_range_along_the_line_of_sight() {
+        let noise = SightingNoiseConfig::default();
+        let facing_y = Pose2::new(3.0, -1.0, FRAC_PI_2);
+        let at =
+            |range, bearing| sighting_covariance(range, bearing, facing_y, &noise).expect("valid");
+        let (near, far) = (at(0.5, 0.0), at(2.0, 0.0));
+        // Along y: 0.5 cm + 1 cm × 2²; across: 0.5 cm + 1 cm × 2.
+        assert!(
+            (far[(1, 1)].sqrt() - 0.045).abs() < 1e-12
+                && (far[(0, 0)].sqrt() - 0.025).abs() < 1e-12
+        );
+        assert!(far[(0, 1)].abs() < 1e-15 && near[(1, 1)] < far[(1, 1)]);
+        let sideways = at(2.0, -FRAC_PI_2);
+        assert!((sideways[(0, 0)].sqrt() - 0.045).abs() < 1e-12);
+        assert!(Measurement::new(Point2::new(1.0, 1.0), &at(1.5, 0.3)).is_ok());
+        for (range, bearing) in [
+            (f64::NAN, 0.0),
+            (-1.0, 0.0),
+            (1.0, f64::INFINITY),
+            (1e3, 0.0),
+        ] {
+            let refused = sighting_covariance(range, bearing, facing_y, &noise);
+            assert_eq!(refused, Err(SightingError::RangeBearing));
+        }
+    }
+
+    #[test]
+    fn a_configuration_out_of_range_is_refused_naming_the_field() {
+        let default = LandmarkConfig::default();
+        assert_eq!(default.validate(), Ok(()));
+        let e = LandmarkMap::new(LandmarkConfig {
+            gate_chi2: 0.0,
+            ..default
+        })
+        .expect_err("gate 0");
+        assert_eq!(
+            e.to_string(),
+            "landmarks: gate_chi2 = 0 is outside its range 1…100"
+        );
+        let noise = SightingNoiseConfig {
+            floor_std_m: -1.0,
+            ..SightingNoiseConfig::default()
+        };
+        let e = LandmarkConfig { noise, ..default }
+            .validate()
+            .expect_err("negative std");
+        assert!(e.to_string().starts_with("noise.floor_std_m = -1"), "{e}");
+        let empty = LandmarkConfig {
+            max_landmarks: 0,
+            ..default
+        };
+        assert!(empty.validate().is_err());
     }
 }
