@@ -385,11 +385,12 @@ fn gate(delta: &Vector2<f64>, sum: &Matrix2<f64>, config: &LandmarkConfig) -> Op
 
 /// The clear majority of a crate's colour votes, if there is one.
 fn majority(votes: &[u32; 4], config: &LandmarkConfig) -> Option<ConeColour> {
-    let total: u32 = votes.iter().sum();
+    // In u64, so that no count can overflow.
+    let total: u64 = votes.iter().map(|&v| u64::from(v)).sum();
     let (best, &count) = votes.iter().enumerate().max_by_key(|&(_, v)| *v)?;
     let clear = count >= config.min_colour_votes
-        && 2 * count > total
-        && f64::from(count) >= config.min_colour_share * f64::from(total);
+        && 2 * u64::from(count) > total
+        && f64::from(count) >= config.min_colour_share * total as f64;
     clear.then_some(COLOURS[best])
 }
 
@@ -1446,6 +1447,7 @@ mod tests {
         assert_eq!(majority(&[3, 3, 0, 0], &config), None);
         assert_eq!(majority(&[0, 6, 0, 4], &config), None);
         assert_eq!(majority(&[2, 0, 0, 0], &config), None);
+        assert_eq!(majority(&[u32::MAX; 4], &config), None);
         // Both faces in one frame are one vote.
         let mut map = default_map();
         let red = tag_seen(1, 1.0, 1.0, 0.01, Some(ConeColour::Red));
