@@ -665,10 +665,11 @@ mod tests {
     #[test]
     fn a_tag_has_a_white_border_around_a_black_one() {
         let cells = cells(0).expect("tag 0");
-        for k in 0..TOTAL_CELLS {
-            assert!(cells[0][k] && cells[9][k] && cells[k][0] && cells[k][9]);
-            if (1..9).contains(&k) {
-                assert!(!cells[1][k] && !cells[8][k] && !cells[k][1] && !cells[k][8]);
+        let (first, last) = (0, TOTAL_CELLS - 1);
+        for (k, row) in cells.iter().enumerate() {
+            assert!(cells[first][k] && cells[last][k] && row[first] && row[last]);
+            if (1..last).contains(&k) {
+                assert!(!cells[1][k] && !cells[last - 1][k] && !row[1] && !row[last - 1]);
             }
         }
         let white = cells.iter().flatten().filter(|&&c| c).count();
