@@ -262,9 +262,10 @@ export function sameCameraSeq(messageSeq, frameSeq) {
 
 /**
  * Makes one landmark of the server's JSON into a `Landmark`, or null when it has no position.
- * Takes `{"kind": {"crate": {"tag_ids", "colour"}}}` or `{"cone": {"colour"}}` (any case), or
- * `"kind": "crate"` with the fields beside it; `mean` as `[x, y]` or `{x, y}` (or `position`);
- * `std_m`, or `std`, or the largest axis of a 2 × 2 `covariance`.
+ * The server's: `{"kind": {"type": "crate", "ids": [1, 2], "colour": "red"}}` or
+ * `{"type": "cone", "colour"}`, `mean` as `{x, y}`, `std_m`. Also takes `kind` keyed by
+ * variant (`{"crate": {"tag_ids", "colour"}}`, any case) or a string with the fields beside it,
+ * `mean` as `[x, y]` (or `position`), and `std` or a 2 × 2 `covariance` for `std_m`.
  * @param {any} raw
  * @returns {Landmark | null}
  */
@@ -287,7 +288,7 @@ export function decodeLandmark(raw) {
       fields = { ...raw, ...(typeof raw.kind[key] === 'object' ? raw.kind[key] : { colour: raw.kind[key] }) };
     }
   }
-  const tags = fields.tag_ids ?? fields.tags ?? (fields.tag_id ?? fields.tag) ?? [];
+  const tags = fields.ids ?? fields.tag_ids ?? fields.tags ?? (fields.tag_id ?? fields.tag) ?? [];
   const tagIds = (Array.isArray(tags) ? tags : [tags]).map(Number).filter(Number.isFinite);
   const colour = fields.colour ?? fields.color ?? fields.cone ?? null;
   const cov = raw.covariance ?? raw.cov;

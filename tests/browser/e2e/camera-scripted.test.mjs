@@ -48,8 +48,14 @@ function cameraMessage(seq) {
 const LANDMARKS = {
   frames: 40,
   landmarks: [
-    { id: 1, kind: { crate: { tag_ids: [1, 2], colour: 'green' } }, mean: [0.3, 0.3], std_m: 0.004, sightings: 12, confirmed: true },
-    { id: 2, kind: { cone: { colour: 'blue' } }, mean: [0.9, -0.3], std_m: 0.03, sightings: 2, confirmed: false },
+    {
+      id: 1, kind: { type: 'crate', ids: [1, 2], colour: 'green' }, mean: { x: 0.3, y: 0.3 }, std_m: 0.004, covariance_m2: [[1.6e-5, 0], [0, 9e-6]],
+      sightings: 12, frames: 9, outliers: 0, first_seen_s: 1, last_seen_s: 4, confirmed: true,
+    },
+    {
+      id: 2, kind: { type: 'cone', colour: 'blue' }, mean: { x: 0.9, y: -0.3 }, std_m: 0.03, covariance_m2: [[9e-4, 0], [0, 4e-4]],
+      sightings: 2, frames: 2, outliers: 0, first_seen_s: 3, last_seen_s: 4, confirmed: false,
+    },
   ],
   report: ['Pos: (0.3, 0.3), ID: 1 & 2, Color: Green'],
 };

@@ -180,6 +180,20 @@ describe('landmarks', () => {
     assert.equal(uncoloured?.colour, null);
   });
 
+  it('decode the server\'s shape: kind tagged by type, ids, mean as {x, y}', () => {
+    const crate = decodeLandmark({
+      id: 0, kind: { type: 'crate', ids: [1, 2], colour: 'red' }, mean: { x: 14.4, y: 10 }, std_m: 0.004,
+      covariance_m2: [[1.6e-5, 0], [0, 1e-5]], sightings: 12, frames: 9, outliers: 0, first_seen_s: 1, last_seen_s: 3, confirmed: true,
+    });
+    assert.deepEqual(crate, {
+      id: 0, kind: 'crate', tagIds: [1, 2], colour: 'red', x: 14.4, y: 10, stdM: 0.004, sightings: 12, confirmed: true,
+    });
+    const cone = decodeLandmark({ id: 1, kind: { type: 'cone', colour: 'yellow' }, mean: { x: 1, y: 2 }, std_m: 0.02, sightings: 3, confirmed: false });
+    assert.deepEqual([cone?.kind, cone?.colour, cone?.tagIds, cone?.x], ['cone', 'yellow', [], 1]);
+    const bare = decodeLandmark({ id: 2, kind: { type: 'crate', ids: [7], colour: null }, mean: { x: 0, y: 0 }, std_m: 0.01, sightings: 1, confirmed: false });
+    assert.equal(bare?.colour, null);
+  });
+
   it('take the other spellings: {x, y}, a kind string, serde\'s variant names, a covariance', () => {
     const a = decodeLandmark({ id: 1, kind: 'Cone', colour: 'Yellow', mean: { x: 1.5, y: -2 }, std: 0.1, sightings: 3, confirmed: true });
     assert.deepEqual([a?.kind, a?.colour, a?.x, a?.y, a?.stdM], ['cone', 'yellow', 1.5, -2, 0.1]);
