@@ -12,7 +12,9 @@ mod world;
 pub use coverage::ReachableArea;
 pub use lidar::{Lidar, LidarConfig};
 pub use plant::{Floor, ImuParams, MotorParams};
-pub use world::{Segment, World, WorldError, WorldFile};
+pub use world::{
+    ConeSpec, CrateSpec, Segment, World, WorldError, WorldFile, MAX_CONES, MAX_CRATES,
+};
 
 use crate::geometry::{wrap_angle, Pose2};
 use crate::scan::LidarScan;
