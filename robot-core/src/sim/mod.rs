@@ -4,6 +4,7 @@
 //! Deterministic: a seed fixes every noise draw, so a run repeats exactly. It runs as fast as
 //! the caller steps it; one [`Simulator::step`] is one firmware tick.
 
+pub mod camera_view;
 mod coverage;
 mod lidar;
 mod plant;

@@ -1,0 +1,1321 @@
+//! The simulated camera: what the robot's camera sees of a world, ray-cast pixel by pixel
+//! through the lens model, distortion included, so that calibration, tag poses and cone
+//! positions found on a render can be checked against the truth.
+//!
+//! The scene: a light grey floor with a faint texture, the walls (a grid world's occupied
+//! cells as boxes: their free-facing sides become walls) `wall_height_m` tall with no tops,
+//! the crates as cardboard boxes with their two tags, and the cones. Lighting is an ambient
+//! term, brighter from above, plus one directional light, so that faces differ. Then the
+//! sensor: exposure gain (jittered per frame), vignetting, the lens's blur (and the smear of
+//! a turn during the exposure), noise, 8 bits.
+//!
+//! Pixel coordinates are OpenCV's, as in [`CameraIntrinsics`]: pixel `(u, v)` is centred at
+//! `(u, v)`. Edges (between objects, and everywhere on a tag) are supersampled 2 × 2.
+
+use image::RgbImage;
+use mbot_firmware::bounds::{check, OutOfRange};
+use nalgebra::{
+    Isometry3, IsometryMatrix3, Point2 as Pixel, Point3, Rotation3, Translation3, UnitQuaternion,
+    Vector3,
+};
+use rand::rngs::SmallRng;
+use rand::{Rng, RngCore, SeedableRng};
+use rand_distr::StandardNormal;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::world::{ConeSpec, CrateSpec, Segment, World, WorldFile};
+use crate::camera::{CameraIntrinsics, CameraMount};
+use crate::geometry::Pose2;
+use crate::grid::{is_occupied, Cell, OccupancyGrid};
+use crate::perception::{tag36h11, ConeColour};
+
+/// The camera's settings: its frame rate, and how far its pictures are from perfect.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CameraViewConfig {
+    /// Frames per second the simulator takes.
+    pub rate_hz: f64,
+    /// Sensor noise, standard deviation in grey levels (0…255) per channel.
+    pub noise_sigma_levels: f64,
+    /// The lens's blur, Gaussian standard deviation, px.
+    pub blur_sigma_px: f64,
+    /// Gain: 1 exposes the brightest surfaces just below white.
+    pub exposure: f64,
+    /// Relative standard deviation of the gain from frame to frame (auto-exposure hunting).
+    pub exposure_jitter: f64,
+    /// How much darker the image's corners are than its centre, 0…1.
+    pub vignetting: f64,
+    /// Height of the walls, m.
+    pub wall_height_m: f64,
+    /// Exposure time, s: turning smears the image sideways by the angle turned in it.
+    pub exposure_time_s: f64,
+    /// Threads a render uses; 1 renders on the caller's thread.
+    pub threads: u32,
+}
+
+impl Default for CameraViewConfig {
+    /// A Pi camera module at 10 Hz indoors.
+    fn default() -> Self {
+        CameraViewConfig {
+            rate_hz: 10.0,
+            noise_sigma_levels: 3.0,
+            blur_sigma_px: 0.7,
+            exposure: 1.0,
+            exposure_jitter: 0.03,
+            vignetting: 0.25,
+            wall_height_m: 0.30,
+            exposure_time_s: 0.01,
+            threads: 1,
+        }
+    }
+}
+
+impl CameraViewConfig {
+    /// 0.1…120 Hz; noise up to 50 levels; blur up to 5 px; gain 0.05…20, jittered by up to
+    /// 50 %; vignetting 0…0.9; walls 1 cm…5 m; exposures up to 0.5 s; 1…64 threads.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        check("rate_hz", self.rate_hz, 0.1, 120.0)?;
+        check("noise_sigma_levels", self.noise_sigma_levels, 0.0, 50.0)?;
+        check("blur_sigma_px", self.blur_sigma_px, 0.0, 5.0)?;
+        check("exposure", self.exposure, 0.05, 20.0)?;
+        check("exposure_jitter", self.exposure_jitter, 0.0, 0.5)?;
+        check("vignetting", self.vignetting, 0.0, 0.9)?;
+        check("wall_height_m", self.wall_height_m, 0.01, 5.0)?;
+        check("exposure_time_s", self.exposure_time_s, 0.0, 0.5)?;
+        check("threads", f64::from(self.threads), 1.0, 64.0)
+    }
+}
+
+/// The most wall faces the camera draws: every ray is tested against each one in view.
+pub const MAX_WALL_FACES: usize = 4096;
+
+/// Why a camera view could not be made.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CameraViewError {
+    /// A setting, an intrinsic or the mount is outside its range.
+    #[error("camera view: {0}")]
+    Config(#[from] OutOfRange),
+    /// The world has more wall faces than the camera draws.
+    #[error("camera view: the world has {0} wall faces, more than {MAX_WALL_FACES}")]
+    TooManyWalls(usize),
+    /// The render threads could not be started.
+    #[error("camera view: {0}")]
+    Threads(String),
+}
+
+/// Albedos, linear 0…1 RGB. The walls are darker than the floor, which the lights above
+/// reach more directly, in every orientation.
+const FLOOR: [f64; 3] = [0.60, 0.60, 0.58];
+const WALL: [f64; 3] = [0.64, 0.62, 0.58];
+const CARDBOARD: [f64; 3] = [0.62, 0.49, 0.35];
+const TAG_BLACK: f64 = 20.0 / 255.0;
+const TAG_WHITE: f64 = 230.0 / 255.0;
+/// Whatever lies beyond the walls' tops: a dim room, not lit by the scene's lights.
+const BACKGROUND: [f64; 3] = [0.50, 0.52, 0.55];
+
+/// The light: ambient (a quarter brighter from straight above than from the side) and one
+/// directional light from up and to one side, so that a crate's faces differ.
+const AMBIENT: f64 = 0.62;
+const DIRECT: f64 = 0.42;
+const LIGHT_FROM: [f64; 3] = [-0.35, 0.45, 0.82];
+
+/// The floor's texture: two octaves of value noise, ±5 % at most, in a table of texels
+/// that repeats every 5.12 m (both grains divide it, so the repeat has no seam).
+const FLOOR_GRAIN_M: [f64; 2] = [0.02, 0.16];
+const FLOOR_TEXTURE: f64 = 0.05;
+const FLOOR_TEXEL_M: f64 = 0.01;
+const FLOOR_TEXELS: usize = 512;
+
+/// Noise streams of consecutive rows start this far apart (the golden ratio in 64 bits).
+const ROW_SEED_STEP: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// Rays start this far past a surface they leave, m.
+const EPSILON_M: f64 = 1e-9;
+
+/// Where in a pixel the rays of a supersampled pixel go: a rotated grid, so that each of the
+/// four has its own column and row and an edge near horizontal or vertical is placed to a
+/// quarter of a pixel.
+const SUBPIXELS: [(f64, f64); 4] = [
+    (-0.375, -0.125),
+    (0.125, -0.375),
+    (0.375, 0.125),
+    (-0.125, 0.375),
+];
+
+/// Tiles of this many pixels square share one list of the solids they can see.
+const TILE_PX: usize = 16;
+
+/// A pixel's first sample: its radiance (before the sensor) and what it hit, so that pixels on
+/// edges can be found and supersampled.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sample {
+    rgb: [f32; 3],
+    key: u32,
+}
+
+/// A key's lowest bits: the sample lies on a tag's white cell, on a tag; then the face; the
+/// solid's number above those.
+const WHITE_CELL: u32 = 1;
+const ON_TAG: u32 = 2;
+const FACE_SHIFT: u32 = 2;
+const SOLID_SHIFT: u32 = 5;
+
+/// A crate's body: its frame (the floor at its centre, x to its front face) and its tags.
+#[derive(Debug, Clone)]
+struct CrateBody {
+    map_to_crate: IsometryMatrix3<f64>,
+    crate_to_map: Rotation3<f64>,
+    half_m: f64,
+    /// The printed tag's side, white border included.
+    printed_m: f64,
+    /// Front face (+x), left face (+y); none for an ID the family does not have.
+    tags: [Option<[[bool; tag36h11::TOTAL_CELLS]; tag36h11::TOTAL_CELLS]>; 2],
+}
+
+/// A cone standing upright: apex, height and how fast it widens (base radius over height).
+#[derive(Debug, Clone, Copy)]
+struct ConeBody {
+    apex: Point3<f64>,
+    height_m: f64,
+    slope: f64,
+    albedo: [f64; 3],
+}
+
+/// One solid of the scene, in the map frame.
+#[derive(Debug, Clone)]
+enum Shape {
+    /// A vertical rectangle over a segment, from the floor to the wall height, seen from both
+    /// sides.
+    Wall {
+        a: [f64; 2],
+        b: [f64; 2],
+    },
+    Crate(Box<CrateBody>),
+    Cone(ConeBody),
+}
+
+/// What a ray hit first.
+#[derive(Debug, Clone, Copy)]
+enum Hit {
+    Nothing,
+    Floor,
+    Shape(usize),
+}
+
+/// A tile's rays lie within `half_angle_rad` of `axis` (camera frame).
+#[derive(Debug, Clone, Copy)]
+struct TileCone {
+    axis: Vector3<f64>,
+    half_angle_rad: f64,
+}
+
+/// What one frame needs: the camera's pose and which solids each tile can see.
+struct Frame {
+    origin: Point3<f64>,
+    rotation: Rotation3<f64>,
+    /// Tile `i`'s solids are `visible[offsets[i]..offsets[i + 1]]`.
+    offsets: Vec<usize>,
+    visible: Vec<u32>,
+}
+
+/// The robot's camera in a world: renders what it sees from a robot pose.
+#[derive(Debug)]
+pub struct CameraView {
+    config: CameraViewConfig,
+    intrinsics: CameraIntrinsics,
+    mount: CameraMount,
+    shapes: Vec<Shape>,
+    /// Each shape's bounding sphere in the map frame: centre and radius.
+    bounds: Vec<(Point3<f64>, f64)>,
+    width: usize,
+    height: usize,
+    /// The ray of every pixel centre, camera frame, with a ring of one pixel around the image
+    /// so that sub-pixel rays interpolate without special cases: `(width + 2) × (height + 2)`.
+    rays: Vec<Vector3<f64>>,
+    tiles_x: usize,
+    tiles: Vec<TileCone>,
+    vignette: Vec<f32>,
+    /// Towards the directional light, unit.
+    light: Vector3<f64>,
+    /// The floor's texture, `FLOOR_TEXELS` square, relative to its albedo.
+    floor: Vec<f32>,
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl CameraView {
+    /// The camera at `mount` with `intrinsics`, in `world`. Every pixel's ray is computed here,
+    /// once.
+    pub fn new(
+        world: &WorldFile,
+        intrinsics: CameraIntrinsics,
+        mount: CameraMount,
+        config: CameraViewConfig,
+    ) -> Result<Self, CameraViewError> {
+        config.validate()?;
+        intrinsics.validate().map_err(|e| e.within("intrinsics"))?;
+        mount.validate().map_err(|e| e.within("mount"))?;
+        let shapes = scene(world)?;
+        let bounds = shapes
+            .iter()
+            .map(|s| s.bounding_sphere(config.wall_height_m))
+            .collect();
+        let (width, height) = (intrinsics.width as usize, intrinsics.height as usize);
+        let mut rays = Vec::with_capacity((width + 2) * (height + 2));
+        for v in -1..=height as i64 {
+            for u in -1..=width as i64 {
+                let ray = intrinsics.ray(&Pixel::new(u as f64, v as f64));
+                rays.push(ray.into_inner());
+            }
+        }
+        let r_max2 = [0.0, intrinsics.width as f64]
+            .into_iter()
+            .flat_map(|x| [0.0, intrinsics.height as f64].map(|y| (x, y)))
+            .map(|(x, y)| (x - intrinsics.cx).powi(2) + (y - intrinsics.cy).powi(2))
+            .fold(f64::MIN_POSITIVE, f64::max);
+        let mut vignette = Vec::with_capacity(width * height);
+        for v in 0..height {
+            for u in 0..width {
+                let r2 = (u as f64 - intrinsics.cx).powi(2) + (v as f64 - intrinsics.cy).powi(2);
+                vignette.push((1.0 - config.vignetting * r2 / r_max2) as f32);
+            }
+        }
+        let pool = if config.threads > 1 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(config.threads as usize)
+                .build()
+                .map_err(|e| CameraViewError::Threads(e.to_string()))?;
+            Some(pool)
+        } else {
+            None
+        };
+        let mut view = CameraView {
+            config,
+            intrinsics,
+            mount,
+            shapes,
+            bounds,
+            width,
+            height,
+            rays,
+            tiles_x: width.div_ceil(TILE_PX),
+            tiles: Vec::new(),
+            vignette,
+            light: Vector3::from(LIGHT_FROM).normalize(),
+            floor: floor_texture(),
+            pool,
+        };
+        view.tiles = view.tile_cones();
+        Ok(view)
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &CameraViewConfig {
+        &self.config
+    }
+
+    /// The lens it renders through.
+    pub fn intrinsics(&self) -> &CameraIntrinsics {
+        &self.intrinsics
+    }
+
+    /// Where it sits on the robot.
+    pub fn mount(&self) -> &CameraMount {
+        &self.mount
+    }
+
+    /// The camera frame in the map frame when the robot is at `robot_pose`.
+    pub fn camera_to_map(&self, robot_pose: Pose2) -> Isometry3<f64> {
+        let robot = Isometry3::from_parts(
+            Translation3::new(robot_pose.x, robot_pose.y, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), robot_pose.theta),
+        );
+        robot * self.mount.camera_to_robot()
+    }
+
+    /// What the camera sees with the robot standing at `robot_pose`.
+    pub fn render(&self, robot_pose: Pose2, rng: &mut impl Rng) -> RgbImage {
+        self.render_turning(robot_pose, 0.0, rng)
+    }
+
+    /// What the camera sees with the robot at `robot_pose` turning at `turn_rate_radps`: the
+    /// turn smears the image sideways over the exposure time.
+    pub fn render_turning(
+        &self,
+        robot_pose: Pose2,
+        turn_rate_radps: f64,
+        rng: &mut impl Rng,
+    ) -> RgbImage {
+        let frame = self.frame(robot_pose);
+        let samples = self.first_samples(&frame);
+        let jitter = self.config.exposure_jitter * rng.sample::<f64, _>(StandardNormal);
+        let gain = self.config.exposure * (1.0 + jitter).max(0.0);
+        let exposed = self.refined(&frame, &samples, (255.0 * gain) as f32);
+        let lens = gaussian_kernel(self.config.blur_sigma_px);
+        let smear_px = (turn_rate_radps * self.config.exposure_time_s).abs() * self.intrinsics.fx;
+        let across = convolve(&lens, &box_kernel(smear_px.min(self.width as f64)));
+        let blurred = self.blurred(exposed, &across, &lens);
+        let sigma = self.config.noise_sigma_levels as f32;
+        let seed = rng.next_u64();
+        let mut image = RgbImage::new(self.intrinsics.width, self.intrinsics.height);
+        self.rows(&mut image, 3, |v, row| {
+            // One stream a row: the same noise whether rows run on one thread or several.
+            let mut noise = SmallRng::seed_from_u64(seed ^ (v as u64).wrapping_mul(ROW_SEED_STEP));
+            let line = &blurred[v * row.len()..(v + 1) * row.len()];
+            for (pair, values) in row.chunks_mut(2).zip(line.chunks(2)) {
+                let bits = noise.next_u64();
+                for (k, (out, value)) in pair.iter_mut().zip(values).enumerate() {
+                    let noisy = value + sigma * unit_noise(bits >> (32 * k));
+                    *out = noisy.round().clamp(0.0, 255.0) as u8;
+                }
+            }
+        });
+        image
+    }
+
+    /// The camera's pose and each tile's visible solids.
+    fn frame(&self, robot_pose: Pose2) -> Frame {
+        let camera_to_map = self.camera_to_map(robot_pose);
+        let map_to_camera = camera_to_map.inverse();
+        let spheres: Vec<(Point3<f64>, f64)> = self
+            .bounds
+            .iter()
+            .map(|(centre, radius)| (map_to_camera * centre, *radius))
+            .collect();
+        let mut offsets = Vec::with_capacity(self.tiles.len() + 1);
+        let mut visible = Vec::new();
+        offsets.push(0);
+        for tile in &self.tiles {
+            for (i, (centre, radius)) in spheres.iter().enumerate() {
+                let distance = centre.coords.norm();
+                let seen = distance <= *radius || {
+                    let cos = (tile.axis.dot(&centre.coords) / distance).clamp(-1.0, 1.0);
+                    cos.acos() <= tile.half_angle_rad + (radius / distance).asin()
+                };
+                if seen {
+                    visible.push(i as u32);
+                }
+            }
+            offsets.push(visible.len());
+        }
+        Frame {
+            origin: Point3::from(camera_to_map.translation.vector),
+            rotation: camera_to_map.rotation.to_rotation_matrix(),
+            offsets,
+            visible,
+        }
+    }
+
+    /// One ray through every pixel's centre.
+    fn first_samples(&self, frame: &Frame) -> Vec<Sample> {
+        let mut samples = vec![Sample::default(); self.width * self.height];
+        self.rows(&mut samples, 1, |v, row| {
+            for (u, sample) in row.iter_mut().enumerate() {
+                let ray = frame.rotation * self.rays[(v + 1) * (self.width + 2) + u + 1];
+                *sample = self.trace(&frame.origin, &ray, self.visible(frame, u, v));
+            }
+        });
+        samples
+    }
+
+    /// The exposed image, `gain` times the radiance and vignetted, RGB interleaved; pixels on
+    /// an edge (their neighbours hit another solid, face or tag cell) average 2 × 2 rays.
+    fn refined(&self, frame: &Frame, samples: &[Sample], gain: f32) -> Vec<f32> {
+        let (w, h) = (self.width, self.height);
+        let mut exposed = vec![0.0f32; 3 * w * h];
+        self.rows(&mut exposed, 3, |v, row| {
+            for (u, out) in row.chunks_mut(3).enumerate() {
+                let i = v * w + u;
+                let key = samples[i].key;
+                let edge = (u > 0 && samples[i - 1].key != key)
+                    || (u + 1 < w && samples[i + 1].key != key)
+                    || (v > 0 && samples[i - w].key != key)
+                    || (v + 1 < h && samples[i + w].key != key);
+                let rgb = if edge {
+                    let visible = self.visible(frame, u, v);
+                    let mut sum = [0.0f32; 3];
+                    for (du, dv) in SUBPIXELS {
+                        let ray = frame.rotation * self.ray_at(u as f64 + du, v as f64 + dv);
+                        let s = self.trace(&frame.origin, &ray, visible);
+                        for (acc, c) in sum.iter_mut().zip(s.rgb) {
+                            *acc += c / 4.0;
+                        }
+                    }
+                    sum
+                } else {
+                    samples[i].rgb
+                };
+                let scale = gain * self.vignette[i];
+                for (o, c) in out.iter_mut().zip(rgb) {
+                    *o = c * scale;
+                }
+            }
+        });
+        exposed
+    }
+
+    /// `image` (RGB interleaved) blurred by `across` along rows, then by `down` along columns;
+    /// the image's edge pixels extend beyond it.
+    fn blurred(&self, image: Vec<f32>, across: &[f32], down: &[f32]) -> Vec<f32> {
+        let (w, h) = (self.width, self.height);
+        let line_len = 3 * w;
+        let rows_done = if across.len() > 1 {
+            let r = across.len() / 2;
+            let mut out = vec![0.0f32; image.len()];
+            self.rows(&mut out, 3, |v, row| {
+                let line = &image[v * line_len..(v + 1) * line_len];
+                let mut padded = Vec::with_capacity(line_len + 6 * r);
+                for _ in 0..r {
+                    padded.extend_from_slice(&line[..3]);
+                }
+                padded.extend_from_slice(line);
+                for _ in 0..r {
+                    padded.extend_from_slice(&line[line_len - 3..]);
+                }
+                for (k, weight) in across.iter().enumerate() {
+                    for (o, p) in row.iter_mut().zip(&padded[3 * k..]) {
+                        *o += weight * p;
+                    }
+                }
+            });
+            out
+        } else {
+            image
+        };
+        if down.len() <= 1 {
+            return rows_done;
+        }
+        let r = down.len() / 2;
+        let mut out = vec![0.0f32; rows_done.len()];
+        self.rows(&mut out, 3, |v, row| {
+            for (k, weight) in down.iter().enumerate() {
+                let y = (v + k).saturating_sub(r).min(h - 1);
+                let line = &rows_done[y * line_len..(y + 1) * line_len];
+                for (o, p) in row.iter_mut().zip(line) {
+                    *o += weight * p;
+                }
+            }
+        });
+        out
+    }
+
+    /// Runs `f(v, row)` over the image's rows of `channels` values a pixel, on the render
+    /// threads if there are any.
+    fn rows<T: Send>(&self, buffer: &mut [T], channels: usize, f: impl Fn(usize, &mut [T]) + Sync) {
+        let row_len = (channels * self.width).max(1);
+        match &self.pool {
+            Some(pool) => pool.install(|| {
+                buffer
+                    .par_chunks_mut(row_len)
+                    .enumerate()
+                    .for_each(|(v, row)| f(v, row))
+            }),
+            None => buffer
+                .chunks_mut(row_len)
+                .enumerate()
+                .for_each(|(v, row)| f(v, row)),
+        }
+    }
+
+    /// The solids the tile of pixel `(u, v)` can see.
+    fn visible<'a>(&self, frame: &'a Frame, u: usize, v: usize) -> &'a [u32] {
+        let tile = (v / TILE_PX) * self.tiles_x + u / TILE_PX;
+        &frame.visible[frame.offsets[tile]..frame.offsets[tile + 1]]
+    }
+
+    /// The ray through `(x, y)`, interpolated between the pixel centres' rays (the lens's
+    /// distortion changes far too slowly to notice within a pixel).
+    fn ray_at(&self, x: f64, y: f64) -> Vector3<f64> {
+        let (gx, gy) = (x + 1.0, y + 1.0);
+        let i = (gx.floor().max(0.0) as usize).min(self.width);
+        let j = (gy.floor().max(0.0) as usize).min(self.height);
+        let (fx, fy) = (gx - i as f64, gy - j as f64);
+        let stride = self.width + 2;
+        let at = |i: usize, j: usize| self.rays[j * stride + i];
+        let top = at(i, j) * (1.0 - fx) + at(i + 1, j) * fx;
+        let bottom = at(i, j + 1) * (1.0 - fx) + at(i + 1, j + 1) * fx;
+        (top * (1.0 - fy) + bottom * fy).normalize()
+    }
+
+    /// Each tile's bounding cone of rays, its ring of neighbouring pixels included so that it
+    /// holds the sub-pixel rays too.
+    fn tile_cones(&self) -> Vec<TileCone> {
+        let stride = self.width + 2;
+        let tiles_y = self.height.div_ceil(TILE_PX);
+        let mut tiles = Vec::with_capacity(self.tiles_x * tiles_y);
+        for ty in 0..tiles_y {
+            for tx in 0..self.tiles_x {
+                // Padded indices: pixel u is column u + 1.
+                let us = tx * TILE_PX..=((tx + 1) * TILE_PX).min(self.width) + 1;
+                let vs = ty * TILE_PX..=((ty + 1) * TILE_PX).min(self.height) + 1;
+                let rays = || {
+                    vs.clone()
+                        .flat_map(|j| us.clone().map(move |i| self.rays[j * stride + i]))
+                };
+                let axis = rays().sum::<Vector3<f64>>().normalize();
+                let half_angle_rad = rays()
+                    .map(|r| axis.dot(&r).clamp(-1.0, 1.0).acos())
+                    .fold(0.0, f64::max);
+                tiles.push(TileCone {
+                    axis,
+                    half_angle_rad,
+                });
+            }
+        }
+        tiles
+    }
+
+    /// The floor's texture at `(x, y)`, interpolated between texels.
+    fn floor_texture_at(&self, x: f64, y: f64) -> f64 {
+        let (gx, gy) = (x / FLOOR_TEXEL_M, y / FLOOR_TEXEL_M);
+        let (fx, fy) = (gx - gx.floor(), gy - gy.floor());
+        // The table repeats: wrap with a mask (the side is a power of two).
+        let wrap = |g: f64| (g.floor() as i64 as usize) & (FLOOR_TEXELS - 1);
+        let (i, j) = (wrap(gx), wrap(gy));
+        let (i1, j1) = ((i + 1) & (FLOOR_TEXELS - 1), (j + 1) & (FLOOR_TEXELS - 1));
+        let at = |i: usize, j: usize| f64::from(self.floor[j * FLOOR_TEXELS + i]);
+        let top = at(i, j) * (1.0 - fx) + at(i1, j) * fx;
+        let bottom = at(i, j1) * (1.0 - fx) + at(i1, j1) * fx;
+        top * (1.0 - fy) + bottom * fy
+    }
+
+    /// The radiance along one ray (map frame), and a key for what it hit.
+    fn trace(&self, origin: &Point3<f64>, ray: &Vector3<f64>, visible: &[u32]) -> Sample {
+        let mut nearest = f64::INFINITY;
+        let mut hit = Hit::Nothing;
+        if ray.z < 0.0 && origin.z > 0.0 {
+            nearest = -origin.z / ray.z;
+            hit = Hit::Floor;
+        }
+        for &i in visible {
+            let i = i as usize;
+            if let Some(t) = self.shapes[i].hit(origin, ray, nearest, self.config.wall_height_m) {
+                nearest = t;
+                hit = Hit::Shape(i);
+            }
+        }
+        let point = origin + ray * nearest;
+        let (albedo, normal, key) = match hit {
+            Hit::Nothing => {
+                return Sample {
+                    rgb: BACKGROUND.map(|c| c as f32),
+                    key: 0,
+                }
+            }
+            Hit::Floor => {
+                let texture = 1.0 + self.floor_texture_at(point.x, point.y);
+                (FLOOR.map(|c| c * texture), Vector3::z(), 1 << SOLID_SHIFT)
+            }
+            Hit::Shape(i) => {
+                let (albedo, normal, sub) = self.shapes[i].surface(&point, ray);
+                (albedo, normal, ((i as u32 + 2) << SOLID_SHIFT) | sub)
+            }
+        };
+        let shade = AMBIENT * (0.8 + 0.2 * normal.z) + DIRECT * normal.dot(&self.light).max(0.0);
+        Sample {
+            rgb: albedo.map(|c| (c * shade) as f32),
+            key,
+        }
+    }
+}
+
+impl Shape {
+    /// Where along `ray` from `origin` it is hit, if nearer than `nearest`.
+    fn hit(
+        &self,
+        origin: &Point3<f64>,
+        ray: &Vector3<f64>,
+        nearest: f64,
+        wall_height_m: f64,
+    ) -> Option<f64> {
+        let t = match self {
+            Shape::Wall { a, b } => {
+                let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
+                let denom = ray.x * ey - ray.y * ex;
+                if denom.abs() < 1e-12 {
+                    return None;
+                }
+                let (wx, wy) = (a[0] - origin.x, a[1] - origin.y);
+                let t = (wx * ey - wy * ex) / denom;
+                let along = (wx * ray.y - wy * ray.x) / denom;
+                let z = origin.z + t * ray.z;
+                ((0.0..=1.0).contains(&along) && (0.0..=wall_height_m).contains(&z)).then_some(t)?
+            }
+            Shape::Crate(body) => {
+                let o = body.map_to_crate * origin;
+                let d = body.map_to_crate.rotation * ray;
+                let h = body.half_m;
+                let mut enter = f64::NEG_INFINITY;
+                let mut exit = f64::INFINITY;
+                for (o, d, lo, hi) in [
+                    (o.x, d.x, -h, h),
+                    (o.y, d.y, -h, h),
+                    (o.z, d.z, 0.0, 2.0 * h),
+                ] {
+                    let (t0, t1) = ((lo - o) / d, (hi - o) / d);
+                    enter = enter.max(t0.min(t1));
+                    exit = exit.min(t0.max(t1));
+                }
+                (enter <= exit).then_some(enter)?
+            }
+            Shape::Cone(cone) => cone.hit(origin, ray)?,
+        };
+        (t > EPSILON_M && t < nearest).then_some(t)
+    }
+
+    /// The albedo and outward normal at `point` on the surface, and which part of the solid
+    /// it is (the face, and whether on a tag) for the pixel's key.
+    fn surface(&self, point: &Point3<f64>, ray: &Vector3<f64>) -> ([f64; 3], Vector3<f64>, u32) {
+        match self {
+            Shape::Wall { a, b } => {
+                let n = Vector3::new(a[1] - b[1], b[0] - a[0], 0.0).normalize();
+                let n = if n.dot(ray) > 0.0 { -n } else { n };
+                (WALL, n, 0)
+            }
+            Shape::Crate(body) => body.surface(point),
+            Shape::Cone(cone) => {
+                let radial = Vector3::new(point.x - cone.apex.x, point.y - cone.apex.y, 0.0);
+                let n = match radial.try_normalize(1e-12) {
+                    Some(r) => Vector3::new(r.x, r.y, cone.slope).normalize(),
+                    None => Vector3::z(),
+                };
+                (cone.albedo, n, 0)
+            }
+        }
+    }
+
+    /// A sphere around the solid: centre (map frame) and radius.
+    fn bounding_sphere(&self, wall_height_m: f64) -> (Point3<f64>, f64) {
+        match self {
+            Shape::Wall { a, b } => {
+                let centre = Point3::new(
+                    (a[0] + b[0]) / 2.0,
+                    (a[1] + b[1]) / 2.0,
+                    wall_height_m / 2.0,
+                );
+                let half_length = (b[0] - a[0]).hypot(b[1] - a[1]) / 2.0;
+                (centre, half_length.hypot(wall_height_m / 2.0))
+            }
+            Shape::Crate(body) => {
+                let centre = body.map_to_crate.inverse() * Point3::new(0.0, 0.0, body.half_m);
+                (centre, body.half_m * 3f64.sqrt())
+            }
+            Shape::Cone(cone) => {
+                let centre = cone.apex - Vector3::z() * (cone.height_m / 2.0);
+                let radius = (cone.slope * cone.height_m).hypot(cone.height_m / 2.0);
+                (centre, radius)
+            }
+        }
+    }
+}
+
+impl CrateBody {
+    fn new(spec: &CrateSpec) -> Self {
+        let crate_to_map = IsometryMatrix3::from_parts(
+            Translation3::new(spec.centre.x, spec.centre.y, 0.0),
+            Rotation3::from_axis_angle(&Vector3::z_axis(), spec.heading_rad),
+        );
+        CrateBody {
+            map_to_crate: crate_to_map.inverse(),
+            crate_to_map: crate_to_map.rotation,
+            half_m: spec.size_m / 2.0,
+            printed_m: spec.tag_size_m * tag36h11::TOTAL_CELLS as f64
+                / tag36h11::BORDER_CELLS as f64,
+            tags: spec.tag_ids.map(tag36h11::cells),
+        }
+    }
+
+    /// Cardboard, or a tag's cell on the front and left faces.
+    fn surface(&self, point: &Point3<f64>) -> ([f64; 3], Vector3<f64>, u32) {
+        let p = self.map_to_crate * point;
+        let h = self.half_m;
+        let (x, y, z) = (p.x / h, p.y / h, (p.z - h) / h);
+        // The face is the coordinate nearest its bound; faces are numbered for the key.
+        let (normal, face) = if x.abs() >= y.abs() && x.abs() >= z.abs() {
+            (Vector3::x() * x.signum(), if x > 0.0 { 0 } else { 2 })
+        } else if y.abs() >= z.abs() {
+            (Vector3::y() * y.signum(), if y > 0.0 { 1 } else { 3 })
+        } else {
+            (Vector3::z() * z.signum(), if z > 0.0 { 4 } else { 5 })
+        };
+        // Seen from outside, the front face's rightward is the crate's +y, the left face's
+        // its −x.
+        let across = match face {
+            0 => Some((p.y, &self.tags[0])),
+            1 => Some((-p.x, &self.tags[1])),
+            _ => None,
+        };
+        let normal = self.crate_to_map * normal;
+        let key = (face as u32) << FACE_SHIFT;
+        if let Some((across, Some(cells))) = across {
+            let n = tag36h11::TOTAL_CELLS as f64;
+            let col = ((across / self.printed_m + 0.5) * n).floor();
+            let row = ((0.5 - (p.z - h) / self.printed_m) * n).floor();
+            if (0.0..n).contains(&col) && (0.0..n).contains(&row) {
+                let (level, cell) = if cells[row as usize][col as usize] {
+                    (TAG_WHITE, WHITE_CELL)
+                } else {
+                    (TAG_BLACK, 0)
+                };
+                return ([level; 3], normal, key | ON_TAG | cell);
+            }
+        }
+        (CARDBOARD, normal, key)
+    }
+}
+
+impl ConeBody {
+    fn new(
+        base_centre: Point3<f64>,
+        height_m: f64,
+        base_radius_m: f64,
+        colour: ConeColour,
+    ) -> Self {
+        ConeBody {
+            apex: base_centre + Vector3::z() * height_m,
+            height_m,
+            slope: base_radius_m / height_m,
+            albedo: cone_albedo(colour),
+        }
+    }
+
+    /// The nearest hit on the cone's side (its base stands on something and is never seen).
+    fn hit(&self, origin: &Point3<f64>, ray: &Vector3<f64>) -> Option<f64> {
+        let q = origin - self.apex;
+        let k2 = self.slope * self.slope;
+        let a = ray.x * ray.x + ray.y * ray.y - k2 * ray.z * ray.z;
+        let b = 2.0 * (q.x * ray.x + q.y * ray.y - k2 * q.z * ray.z);
+        let c = q.x * q.x + q.y * q.y - k2 * q.z * q.z;
+        let on_side = |t: f64| {
+            let z = q.z + t * ray.z;
+            (t > EPSILON_M && (-self.height_m..=0.0).contains(&z)).then_some(t)
+        };
+        if a.abs() < 1e-12 {
+            return on_side(-c / b);
+        }
+        let discriminant = b * b - 4.0 * a * c;
+        if discriminant < 0.0 {
+            return None;
+        }
+        let root = discriminant.sqrt();
+        let (t0, t1) = ((-b - root) / (2.0 * a), (-b + root) / (2.0 * a));
+        let (near, far) = (t0.min(t1), t0.max(t1));
+        on_side(near).or_else(|| on_side(far))
+    }
+}
+
+/// The paint of the course's cones, linear RGB.
+fn cone_albedo(colour: ConeColour) -> [f64; 3] {
+    match colour {
+        ConeColour::Red => [0.80, 0.10, 0.08],
+        ConeColour::Green => [0.12, 0.60, 0.22],
+        ConeColour::Blue => [0.10, 0.25, 0.75],
+        ConeColour::Yellow => [0.92, 0.78, 0.10],
+    }
+}
+
+/// The world's solids: walls (without the crates' sides, which the crates draw), crates and
+/// cones.
+fn scene(world: &WorldFile) -> Result<Vec<Shape>, CameraViewError> {
+    let crate_sides: Vec<Segment> = world.crates.iter().flat_map(CrateSpec::sides).collect();
+    let walls = match &world.world {
+        World::Walls(segments) => segments
+            .iter()
+            .filter(|s| !crate_sides.contains(s))
+            .copied()
+            .collect(),
+        World::Grid(grid) => grid_faces(grid),
+    };
+    if walls.len() > MAX_WALL_FACES {
+        return Err(CameraViewError::TooManyWalls(walls.len()));
+    }
+    let mut shapes: Vec<Shape> = walls
+        .iter()
+        .map(|s| Shape::Wall {
+            a: [s.a.x, s.a.y],
+            b: [s.b.x, s.b.y],
+        })
+        .collect();
+    for spec in &world.crates {
+        shapes.push(Shape::Crate(Box::new(CrateBody::new(spec))));
+        let top = Point3::new(spec.centre.x, spec.centre.y, spec.size_m);
+        shapes.push(Shape::Cone(ConeBody::new(
+            top,
+            CrateSpec::CONE_HEIGHT_M,
+            CrateSpec::CONE_BASE_RADIUS_M,
+            spec.cone,
+        )));
+    }
+    for cone in &world.cones {
+        let base = Point3::new(cone.position.x, cone.position.y, 0.0);
+        shapes.push(Shape::Cone(ConeBody::new(
+            base,
+            ConeSpec::HEIGHT_M,
+            ConeSpec::BASE_RADIUS_M,
+            cone.colour,
+        )));
+    }
+    Ok(shapes)
+}
+
+/// The sides of a grid's occupied cells that face free (or unknown) cells, runs along a row
+/// or column merged into one segment.
+fn grid_faces(grid: &OccupancyGrid) -> Vec<Segment> {
+    let (w, h) = (grid.width() as i64, grid.height() as i64);
+    let res = grid.resolution_m();
+    let o = grid.origin();
+    let solid = |x: i64, y: i64| grid.get(Cell::new(x, y)).is_some_and(is_occupied);
+    let corner =
+        |x: i64, y: i64| crate::geometry::Point2::new(o.x + x as f64 * res, o.y + y as f64 * res);
+    let mut faces = Vec::new();
+    // Faces across rows (below and above each cell), then across columns.
+    for (outer, inner, transposed) in [(h, w, false), (w, h, true)] {
+        for line in 0..outer {
+            for side in [-1, 1] {
+                let mut run: Option<i64> = None;
+                for k in 0..=inner {
+                    let (x, y, nx, ny) = if transposed {
+                        (line, k, line + side, k)
+                    } else {
+                        (k, line, k, line + side)
+                    };
+                    let face = k < inner && solid(x, y) && !solid(nx, ny);
+                    match (face, run) {
+                        (true, None) => run = Some(k),
+                        (false, Some(start)) => {
+                            let edge = line + i64::from(side > 0);
+                            let (a, b) = if transposed {
+                                (corner(edge, start), corner(edge, k))
+                            } else {
+                                (corner(start, edge), corner(k, edge))
+                            };
+                            faces.push(Segment { a, b });
+                            run = None;
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+    faces
+}
+
+/// The floor's texture table: value noise, −FLOOR_TEXTURE…FLOOR_TEXTURE, the same at the
+/// same place in every frame, like a real floor.
+fn floor_texture() -> Vec<f32> {
+    let period_m = FLOOR_TEXEL_M * FLOOR_TEXELS as f64;
+    let octave = |x: f64, y: f64, grain_m: f64, seed: u64| {
+        let cells = (period_m / grain_m).round() as i64;
+        let (gx, gy) = (x / grain_m, y / grain_m);
+        let (ix, iy) = (gx.floor(), gy.floor());
+        let smooth = |t: f64| t * t * (3.0 - 2.0 * t);
+        let (fx, fy) = (smooth(gx - ix), smooth(gy - iy));
+        let (ix, iy) = (ix as i64, iy as i64);
+        let at = |dx: i64, dy: i64| lattice((ix + dx) % cells, (iy + dy) % cells, seed);
+        let top = at(0, 0) * (1.0 - fx) + at(1, 0) * fx;
+        let bottom = at(0, 1) * (1.0 - fx) + at(1, 1) * fx;
+        top * (1.0 - fy) + bottom * fy
+    };
+    let mut table = Vec::with_capacity(FLOOR_TEXELS * FLOOR_TEXELS);
+    for j in 0..FLOOR_TEXELS {
+        for i in 0..FLOOR_TEXELS {
+            let (x, y) = (i as f64 * FLOOR_TEXEL_M, j as f64 * FLOOR_TEXEL_M);
+            let fine = octave(x, y, FLOOR_GRAIN_M[0], 1);
+            let coarse = octave(x, y, FLOOR_GRAIN_M[1], 2);
+            table.push((FLOOR_TEXTURE * (0.6 * fine + 0.4 * coarse)) as f32);
+        }
+    }
+    table
+}
+
+/// A fixed pseudo-random value −1…1 at a lattice point (SplitMix64's finaliser).
+fn lattice(x: i64, y: i64, seed: u64) -> f64 {
+    let mut z = (x as u64)
+        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        .wrapping_add((y as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f))
+        .wrapping_add(seed);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^= z >> 31;
+    (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+}
+
+/// Zero-mean, unit-variance noise from 32 random bits: the sum of four uniform bytes. A
+/// sensor's noise needs no tails beyond 3.5 σ, and this costs a fraction of a Gaussian draw.
+fn unit_noise(bits: u64) -> f32 {
+    let sum: u64 = (0..4).map(|k| (bits >> (8 * k)) & 0xff).sum();
+    // Each byte has mean 127.5 and variance (256² − 1) / 12.
+    (sum as f32 - 510.0) / (4.0 * (65535.0f32 / 12.0)).sqrt()
+}
+
+/// A normalised Gaussian kernel out to 3 σ; `[1]` for no blur.
+fn gaussian_kernel(sigma_px: f64) -> Vec<f32> {
+    if sigma_px < 1e-3 {
+        return vec![1.0];
+    }
+    let r = (3.0 * sigma_px).ceil() as i64;
+    let weights: Vec<f64> = (-r..=r)
+        .map(|k| (-(k * k) as f64 / (2.0 * sigma_px * sigma_px)).exp())
+        .collect();
+    let total: f64 = weights.iter().sum();
+    weights.iter().map(|w| (w / total) as f32).collect()
+}
+
+/// A normalised box `length_px` wide, its ends partial pixels; `[1]` for no length.
+fn box_kernel(length_px: f64) -> Vec<f32> {
+    if length_px < 1e-3 {
+        return vec![1.0];
+    }
+    let half = length_px / 2.0;
+    let r = (half + 0.5).ceil() as i64;
+    (-r..=r)
+        .map(|k| {
+            let (lo, hi) = (k as f64 - 0.5, k as f64 + 0.5);
+            ((hi.min(half) - lo.max(-half)).max(0.0) / length_px) as f32
+        })
+        .collect()
+}
+
+/// The full convolution of two kernels.
+fn convolve(a: &[f32], b: &[f32]) -> Vec<f32> {
+    let mut out = vec![0.0; a.len() + b.len() - 1];
+    for (i, x) in a.iter().enumerate() {
+        for (j, y) in b.iter().enumerate() {
+            out[i + j] += x * y;
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::perception::tags::{TagDetection, TagDetector, TagDetectorConfig};
+    use rand::rngs::StdRng;
+    use std::f64::consts::PI;
+
+    /// A Pi camera module v2 at 640 × 480, with the distortion of a typical calibration.
+    fn pi_camera() -> CameraIntrinsics {
+        CameraIntrinsics {
+            width: 640,
+            height: 480,
+            fx: 505.0,
+            fy: 503.0,
+            cx: 318.0,
+            cy: 242.0,
+            distortion: Some([0.16, -0.42, 0.001, -0.002, 0.25]),
+        }
+    }
+
+    /// A wide lens with strong barrel distortion: 8 px at the top of the image.
+    fn barrel_camera() -> CameraIntrinsics {
+        CameraIntrinsics {
+            distortion: Some([-0.28, 0.09, 0.0005, 0.001, 0.0]),
+            ..pi_camera()
+        }
+    }
+
+    /// A 5 × 4 m room with the robot at its origin, and `items` (world file lines).
+    fn room(items: &str) -> WorldFile {
+        let walls = "start 0 0 0\nwall -1 -2 4 -2\nwall 4 -2 4 2\nwall 4 2 -1 2\nwall -1 2 -1 -2\n";
+        WorldFile::parse(&format!("{walls}{items}")).expect("a valid world")
+    }
+
+    /// A crate with tags 7 (front) and 8 (left) whose front face is `distance_m` ahead of the
+    /// default camera of a robot at the origin, the face turned `turn_rad` from facing it.
+    fn crate_ahead(distance_m: f64, turn_rad: f64) -> WorldFile {
+        let x = CameraMount::default().position_m[0] + distance_m + 0.075;
+        room(&format!("crate {x} 0 {} 0.15 0.1 7 8 red\n", PI + turn_rad))
+    }
+
+    fn view(world: &WorldFile, intrinsics: CameraIntrinsics) -> CameraView {
+        CameraView::new(
+            world,
+            intrinsics,
+            CameraMount::default(),
+            CameraViewConfig::default(),
+        )
+        .expect("a valid camera")
+    }
+
+    fn tags(image: &RgbImage) -> Vec<TagDetection> {
+        let mut detector = TagDetector::new(TagDetectorConfig::default()).expect("detector");
+        let grey = image::imageops::grayscale(image);
+        detector.detect(&grey).expect("detect")
+    }
+
+    /// Where the corners of the black square of the crate's tag on `face` (0 front, 1 left)
+    /// image, through the lens model.
+    fn projected_corners(view: &CameraView, spec: &CrateSpec, face: usize) -> Vec<Pixel<f64>> {
+        let crate_to_map = Isometry3::from_parts(
+            Translation3::new(spec.centre.x, spec.centre.y, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), spec.heading_rad),
+        );
+        let map_to_camera = view.camera_to_map(Pose2::default()).inverse();
+        let (h, t) = (spec.size_m / 2.0, spec.tag_size_m / 2.0);
+        [(-t, -t), (t, -t), (t, t), (-t, t)]
+            .into_iter()
+            .filter_map(|(a, z)| {
+                let on_face = match face {
+                    0 => Point3::new(h, a, h + z),
+                    _ => Point3::new(-a, h, h + z),
+                };
+                view.intrinsics()
+                    .project(&(map_to_camera * (crate_to_map * on_face)))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_image_has_the_intrinsics_size() {
+        let world = room("");
+        let small = CameraIntrinsics {
+            width: 160,
+            height: 120,
+            fx: 126.0,
+            fy: 126.0,
+            cx: 80.0,
+            cy: 60.0,
+            distortion: None,
+        };
+        let mut rng = StdRng::seed_from_u64(1);
+        for intrinsics in [pi_camera(), small] {
+            let image = view(&world, intrinsics).render(Pose2::default(), &mut rng);
+            assert_eq!(image.dimensions(), (intrinsics.width, intrinsics.height));
+        }
+    }
+
+    #[test]
+    fn a_crate_head_on_is_read_back_with_its_front_tag_near_and_far() {
+        let mut rng = StdRng::seed_from_u64(2);
+        for distance_m in [0.5, 1.2] {
+            let world = crate_ahead(distance_m, 0.0);
+            let image = view(&world, pi_camera()).render(Pose2::default(), &mut rng);
+            let ids: Vec<u32> = tags(&image).iter().map(|d| d.id).collect();
+            assert_eq!(ids, [7], "at {distance_m} m");
+        }
+    }
+
+    #[test]
+    fn a_crate_turned_45_degrees_shows_both_tags() {
+        // Turned clockwise, its front face looks to the robot's left and its left face right.
+        let world = crate_ahead(0.6, -PI / 4.0);
+        let mut rng = StdRng::seed_from_u64(3);
+        let image = view(&world, pi_camera()).render(Pose2::default(), &mut rng);
+        let mut ids: Vec<u32> = tags(&image).iter().map(|d| d.id).collect();
+        ids.sort_unstable();
+        assert_eq!(ids, [7, 8]);
+    }
+
+    #[test]
+    fn detected_tag_corners_are_the_projections_of_the_tags_corners() {
+        let mut rng = StdRng::seed_from_u64(4);
+        let mut worst: f64 = 0.0;
+        for (intrinsics, distance_m, turn_rad) in [
+            (pi_camera(), 0.5, 0.0),
+            (barrel_camera(), 0.5, 0.0),
+            (barrel_camera(), 0.8, 0.3),
+            (barrel_camera(), 0.6, -PI / 4.0),
+            (pi_camera(), 1.2, -0.2),
+        ] {
+            let world = crate_ahead(distance_m, turn_rad);
+            let view = view(&world, intrinsics);
+            let found = tags(&view.render(Pose2::default(), &mut rng));
+            assert!(!found.is_empty(), "{distance_m} m, {turn_rad} rad");
+            for detection in &found {
+                let face = if detection.id == 7 { 0 } else { 1 };
+                let truth = projected_corners(&view, &world.crates[0], face);
+                assert_eq!(truth.len(), 4);
+                for [x, y] in detection.corners_px {
+                    // The AprilTag library puts pixel centres at +0.5 (its bilinear sampling
+                    // reads pixel i at i + 0.5); the camera model, like OpenCV, at +0.
+                    let (x, y) = (x - 0.5, y - 0.5);
+                    let error = truth
+                        .iter()
+                        .map(|p| (p.x - x).hypot(p.y - y))
+                        .fold(f64::MAX, f64::min);
+                    worst = worst.max(error);
+                }
+            }
+        }
+        assert!(worst < 0.75, "a corner is {worst} px off");
+    }
+
+    #[test]
+    fn the_same_seed_renders_the_same_image_and_another_seed_other_noise() {
+        let world = crate_ahead(0.7, 0.2);
+        let view = view(&world, pi_camera());
+        let render = |seed| view.render(Pose2::default(), &mut StdRng::seed_from_u64(seed));
+        let (a, b, c) = (render(5), render(5), render(6));
+        assert_eq!(a, b);
+        let differing = a
+            .as_raw()
+            .iter()
+            .zip(c.as_raw())
+            .filter(|(p, q)| p != q)
+            .count();
+        assert!(differing > a.as_raw().len() / 2, "{differing}");
+        // Noise, not another scene: the mean difference is small.
+        let mean = a
+            .as_raw()
+            .iter()
+            .zip(c.as_raw())
+            .map(|(&p, &q)| f64::from(p) - f64::from(q))
+            .sum::<f64>()
+            / a.as_raw().len() as f64;
+        assert!(mean.abs() < 3.0, "{mean}");
+    }
+
+    #[test]
+    fn render_threads_give_the_same_image_as_one() {
+        let world = crate_ahead(0.6, 0.3);
+        let config = CameraViewConfig {
+            threads: 2,
+            ..CameraViewConfig::default()
+        };
+        let two = CameraView::new(&world, pi_camera(), CameraMount::default(), config)
+            .expect("a valid camera");
+        let one = view(&world, pi_camera());
+        let pose = Pose2::new(0.05, 0.02, 0.1);
+        let render = |v: &CameraView| v.render(pose, &mut StdRng::seed_from_u64(9));
+        assert_eq!(render(&one), render(&two));
+    }
+
+    /// Where, from `rows`, the grey level at column `u` first crosses halfway from its value at
+    /// the first row to its value at the last (sub-pixel, interpolated).
+    fn crossing(image: &RgbImage, u: u32, rows: std::ops::Range<u32>) -> f64 {
+        let grey = |v: u32| {
+            let p = image.get_pixel(u, v).0;
+            (f64::from(p[0]) + f64::from(p[1]) + f64::from(p[2])) / 3.0
+        };
+        let mean = |vs: std::ops::Range<u32>| vs.clone().map(grey).sum::<f64>() / vs.len() as f64;
+        let (above, below) = (
+            mean(rows.start..rows.start + 5),
+            mean(rows.end - 5..rows.end),
+        );
+        let half = (above + below) / 2.0;
+        let v = (rows.start..rows.end - 1)
+            .find(|&v| (grey(v) - half) * (grey(v + 1) - half) <= 0.0)
+            .expect("a crossing");
+        f64::from(v) + (half - grey(v)) / (grey(v + 1) - grey(v))
+    }
+
+    #[test]
+    fn a_wall_meets_the_floor_where_its_foot_projects() {
+        // The room's wall at x = 4 is 1 m ahead of the camera.
+        let pose = Pose2::new(4.0 - 1.0 - CameraMount::default().position_m[0], 0.0, 0.0);
+        let world = room("");
+        let config = CameraViewConfig {
+            noise_sigma_levels: 1.0,
+            ..CameraViewConfig::default()
+        };
+        for intrinsics in [pi_camera(), barrel_camera()] {
+            let view = CameraView::new(&world, intrinsics, CameraMount::default(), config)
+                .expect("a valid camera");
+            let image = view.render(pose, &mut StdRng::seed_from_u64(7));
+            let map_to_camera = view.camera_to_map(pose).inverse();
+            for y in [-0.3, 0.0, 0.25] {
+                let foot = intrinsics
+                    .project(&(map_to_camera * Point3::new(4.0, y, 0.0)))
+                    .expect("in front");
+                let u = foot.x.round() as u32;
+                let v0 = foot.y.round() as u32;
+                let v = crossing(&image, u, v0 - 12..v0 + 12);
+                assert!(
+                    (v - foot.y).abs() < 0.5,
+                    "at y = {y}: {v} against {}",
+                    foot.y
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_grid_world_shows_its_occupied_cells_as_walls() {
+        // The same room as a grid of 5 cm cells, its east wall's inner face at x = 4.
+        let mut grid =
+            OccupancyGrid::new(102, 82, 0.05, crate::geometry::Point2::new(-1.05, -2.05))
+                .expect("grid");
+        for x in 0..102 {
+            for y in 0..82 {
+                let v = if x == 0 || y == 0 || x == 101 || y == 81 {
+                    100
+                } else {
+                    -50
+                };
+                grid.set(Cell::new(x, y), v);
+            }
+        }
+        let world = WorldFile {
+            world: World::Grid(grid),
+            start: Pose2::default(),
+            crates: Vec::new(),
+            cones: Vec::new(),
+        };
+        let pose = Pose2::new(4.0 - 1.0 - CameraMount::default().position_m[0], 0.0, 0.0);
+        let view = view(&world, pi_camera());
+        let image = view.render(pose, &mut StdRng::seed_from_u64(8));
+        let foot = pi_camera()
+            .project(&(view.camera_to_map(pose).inverse() * Point3::new(4.0, 0.0, 0.0)))
+            .expect("in front");
+        let (u, v0) = (foot.x.round() as u32, foot.y.round() as u32);
+        let v = crossing(&image, u, v0 - 12..v0 + 12);
+        assert!((v - foot.y).abs() < 0.5, "{v} against {}", foot.y);
+        // Merged along rows and columns: each side of the room's border is a few faces.
+        assert!(
+            grid_faces(match &world.world {
+                World::Grid(g) => g,
+                World::Walls(_) => unreachable!(),
+            })
+            .len()
+                <= 8
+        );
+    }
+
+    #[test]
+    fn turning_smears_the_image_sideways() {
+        let world = crate_ahead(0.6, 0.0);
+        let view = view(&world, pi_camera());
+        let sharpness = |image: &RgbImage| {
+            // The steepest step along the row through the tag's middle.
+            let v = 90;
+            (1..image.width())
+                .map(|u| {
+                    let (a, b) = (image.get_pixel(u - 1, v).0[1], image.get_pixel(u, v).0[1]);
+                    (i32::from(a) - i32::from(b)).abs()
+                })
+                .max()
+                .unwrap_or(0)
+        };
+        let mut rng = StdRng::seed_from_u64(10);
+        let still = sharpness(&view.render(Pose2::default(), &mut rng));
+        let turning = sharpness(&view.render_turning(Pose2::default(), 2.0, &mut rng));
+        assert!(turning * 3 < still, "{turning} against {still}");
+    }
+
+    #[test]
+    fn settings_outside_their_range_are_refused_naming_the_field() {
+        let world = room("");
+        let bad = CameraViewConfig {
+            blur_sigma_px: -1.0,
+            ..CameraViewConfig::default()
+        };
+        let e = CameraView::new(&world, pi_camera(), CameraMount::default(), bad)
+            .expect_err("negative blur");
+        assert!(e.to_string().contains("blur_sigma_px"), "{e}");
+        let lens = CameraIntrinsics {
+            fx: 0.0,
+            ..pi_camera()
+        };
+        let e = CameraView::new(
+            &world,
+            lens,
+            CameraMount::default(),
+            CameraViewConfig::default(),
+        )
+        .expect_err("fx = 0");
+        assert!(e.to_string().contains("intrinsics.fx"), "{e}");
+    }
+}
