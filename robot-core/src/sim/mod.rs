@@ -4,6 +4,7 @@
 //! Deterministic: a seed fixes every noise draw, so a run repeats exactly. It runs as fast as
 //! the caller steps it; one [`Simulator::step`] is one firmware tick.
 
+pub mod camera_view;
 mod coverage;
 mod lidar;
 mod plant;
@@ -12,7 +13,9 @@ mod world;
 pub use coverage::ReachableArea;
 pub use lidar::{Lidar, LidarConfig};
 pub use plant::{Floor, ImuParams, MotorParams};
-pub use world::{Segment, World, WorldError, WorldFile};
+pub use world::{
+    ConeSpec, CrateSpec, Segment, World, WorldError, WorldFile, MAX_CONES, MAX_CRATES,
+};
 
 use crate::geometry::{wrap_angle, Pose2};
 use crate::scan::LidarScan;
