@@ -2,7 +2,9 @@
 //! camera's calibration, and the landmarks — crates and drop-off cones — that repeated
 //! sightings place in the map.
 
+pub mod image_input;
 pub mod tag36h11;
+pub mod tag_pose;
 pub mod tags;
 
 use serde::{Deserialize, Serialize};

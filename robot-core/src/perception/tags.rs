@@ -113,18 +113,9 @@ impl TagDetector {
 
     /// Every tag36h11 tag in `image`, in the library's order.
     pub fn detect(&mut self, image: &GrayImage) -> Result<Vec<TagDetection>, TagDetectorError> {
-        let (width, height) = image.dimensions();
-        if width == 0 || height == 0 || width > MAX_SIDE_PX || height > MAX_SIDE_PX {
-            return Err(TagDetectorError::ImageSize { width, height });
-        }
-        let (w, h) = (width as usize, height as usize);
-        let mut buffer = apriltag::Image::zeros_with_stride(w, h, w)
-            .map_err(|e| TagDetectorError::Library(e.to_string()))?;
-        buffer.as_slice_mut().copy_from_slice(image.as_raw());
         let min_margin = self.config.min_decision_margin;
         Ok(self
-            .detector
-            .detect(&buffer)
+            .detect_raw(image)?
             .into_iter()
             .filter(|d| f64::from(d.decision_margin()) >= min_margin)
             .filter_map(|d| {
@@ -141,11 +132,31 @@ impl TagDetector {
             })
             .collect())
     }
+
+    /// The library's own detections, before any is dropped.
+    fn detect_raw(
+        &mut self,
+        image: &GrayImage,
+    ) -> Result<Vec<apriltag::Detection>, TagDetectorError> {
+        let (width, height) = image.dimensions();
+        if width == 0 || height == 0 || width > MAX_SIDE_PX || height > MAX_SIDE_PX {
+            return Err(TagDetectorError::ImageSize { width, height });
+        }
+        let (w, h) = (width as usize, height as usize);
+        let mut buffer = apriltag::Image::zeros_with_stride(w, h, w)
+            .map_err(|e| TagDetectorError::Library(e.to_string()))?;
+        buffer.as_slice_mut().copy_from_slice(image.as_raw());
+        Ok(self.detector.detect(&buffer))
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::CameraIntrinsics;
+    use crate::perception::image_input::{load_image, to_grey};
+    use crate::perception::tag_pose::solve_tag_pose;
+    use nalgebra::{Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
 
     /// Tag `id` drawn upright, `cell_px` pixels a cell, on a grey page.
     fn drawn_tag(id: u32, cell_px: u32) -> GrayImage {
@@ -207,5 +218,190 @@ mod tests {
             TagDetector::new(config),
             Err(TagDetectorError::Config(_))
         ));
+    }
+
+    /// The AprilRobotics library's test photos, beside the corners it publishes for them.
+    const PHOTOS: [&str; 3] = [
+        "33369213973_9d9bb4cc96_c",
+        "34085369442_304b6bafd9_c",
+        "34139872896_defdb2f8d9_c",
+    ];
+
+    fn photo_path(name: &str, extension: &str) -> String {
+        format!(
+            "{}/../tests/data/apriltag/{name}.{extension}",
+            env!("CARGO_MANIFEST_DIR")
+        )
+    }
+
+    fn photo(name: &str) -> GrayImage {
+        let bytes = std::fs::read(photo_path(name, "jpg")).expect("the photo");
+        to_grey(&load_image(&bytes).expect("a JPEG"))
+    }
+
+    /// `id, (x y), (x y), (x y), (x y)` per line.
+    fn published(name: &str) -> Vec<(u32, [[f64; 2]; 4])> {
+        let text = std::fs::read_to_string(photo_path(name, "txt")).expect("the corners");
+        text.lines()
+            .filter(|l| !l.trim().is_empty())
+            .map(|line| {
+                let numbers: Vec<f64> = line
+                    .split(|c: char| c == ',' || c == '(' || c == ')' || c.is_whitespace())
+                    .filter(|s| !s.is_empty())
+                    .map(|s| s.parse().expect("a number"))
+                    .collect();
+                assert_eq!(numbers.len(), 9, "{line}");
+                let corner = |k: usize| [numbers[1 + 2 * k], numbers[2 + 2 * k]];
+                (
+                    numbers[0] as u32,
+                    [corner(0), corner(1), corner(2), corner(3)],
+                )
+            })
+            .collect()
+    }
+
+    /// For each published tag, the largest corner distance to the nearest detection of its ID
+    /// (none farther than 5 px: missed); and how many detections matched no published tag.
+    fn compare(
+        found: &[TagDetection],
+        published: &[(u32, [[f64; 2]; 4])],
+    ) -> (Vec<Option<f64>>, usize) {
+        let error = |d: &TagDetection, corners: &[[f64; 2]; 4]| {
+            (0..4)
+                .map(|k| {
+                    let [x, y] = d.corners_px[k];
+                    (x - corners[k][0]).hypot(y - corners[k][1])
+                })
+                .fold(0.0, f64::max)
+        };
+        let mut matched = vec![false; found.len()];
+        let errors = published
+            .iter()
+            .map(|(id, corners)| {
+                let (i, e) = found
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, d)| d.id == *id)
+                    .map(|(i, d)| (i, error(d, corners)))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))?;
+                (e <= 5.0).then(|| {
+                    matched[i] = true;
+                    e
+                })
+            })
+            .collect();
+        (errors, matched.iter().filter(|m| !**m).count())
+    }
+
+    /// What the library's test sets (test/test_detection.c from 3.4.5 on): every pixel for
+    /// quads, edges as fitted. Its published corners were made with these.
+    fn library_test_settings() -> TagDetectorConfig {
+        TagDetectorConfig {
+            decimation: 1.0,
+            refine_edges: false,
+            ..TagDetectorConfig::default()
+        }
+    }
+
+    #[test]
+    fn the_library_test_photos_give_its_published_corners_at_its_test_settings() {
+        let mut detector = TagDetector::new(library_test_settings()).expect("detector");
+        for name in PHOTOS {
+            let found = detector.detect(&photo(name)).expect("detect");
+            let (errors, extra) = compare(&found, &published(name));
+            // Measured: 0.12, 0.21 and 0.31 px at most; the rest is the JPEG decoders'
+            // difference (the library's own decoder reads the luma plane).
+            assert!(
+                errors.iter().all(|e| e.is_some_and(|e| e < 1.0)) && extra == 0,
+                "{name}: {errors:?}, {extra} extra"
+            );
+        }
+    }
+
+    #[test]
+    fn at_the_default_settings_the_photos_show_fewer_tags_each_as_published() {
+        // Quads looked for at half resolution miss the tags 15–20 px across; the edges
+        // refined on the full image move the corners by up to 1.9 px from the published ones.
+        let mut detector = TagDetector::new(TagDetectorConfig::default()).expect("detector");
+        for (name, expected) in PHOTOS.into_iter().zip([9, 18, 7]) {
+            let found = detector.detect(&photo(name)).expect("detect");
+            let (errors, extra) = compare(&found, &published(name));
+            let seen: Vec<f64> = errors.iter().flatten().copied().collect();
+            assert_eq!((seen.len(), extra), (expected, 0), "{name}: {errors:?}");
+            assert!(seen.iter().all(|e| *e < 2.0), "{name}: {errors:?}");
+        }
+    }
+
+    #[test]
+    fn poses_use_the_librarys_tag_frame() {
+        // A camera for the photos (theirs is unknown); no distortion, as the library assumes.
+        let camera = CameraIntrinsics {
+            width: 799,
+            height: 533,
+            fx: 800.0,
+            fy: 800.0,
+            cx: 399.5,
+            cy: 266.5,
+            distortion: None,
+        };
+        let size_m = 0.1;
+        let params = apriltag::TagParams {
+            tagsize: size_m,
+            fx: camera.fx,
+            fy: camera.fy,
+            cx: camera.cx,
+            cy: camera.cy,
+        };
+        // The library's tag frame: its corners 0…3 at (−s, s), (s, s), (s, −s), (−s, −s).
+        let s = size_m / 2.0;
+        let model = [[-s, s], [s, s], [s, -s], [-s, -s]].map(|[x, y]| Point3::new(x, y, 0.0));
+        let reprojection = |r: &Rotation3<f64>, t: &Vector3<f64>, corners: &[[f64; 2]; 4]| {
+            let squares: f64 = model
+                .iter()
+                .zip(corners)
+                .map(|(p, [u, v])| {
+                    let at = camera.project(&(r * p + t)).expect("in front");
+                    (at.x - u).powi(2) + (at.y - v).powi(2)
+                })
+                .sum();
+            (squares / 4.0).sqrt()
+        };
+        let mut detector = TagDetector::new(library_test_settings()).expect("detector");
+        let (mut tags, mut same) = (0, 0);
+        for name in PHOTOS {
+            for d in detector.detect_raw(&photo(name)).expect("detect") {
+                let corners = d.corners();
+                let ours = solve_tag_pose(&corners, &camera, size_m).expect("our pose");
+                // Theirs: both local minima of its orthogonal iteration, when it finds two.
+                let theirs: Vec<(Rotation3<f64>, Vector3<f64>)> = d
+                    .estimate_tag_pose_orthogonal_iteration(&params, 50)
+                    .iter()
+                    .map(|e| {
+                        let r = Matrix3::from_row_slice(e.pose.rotation().data());
+                        let t = Vector3::from_row_slice(e.pose.translation().data());
+                        (Rotation3::from_matrix(&r), t)
+                    })
+                    .collect();
+                let best_theirs = theirs
+                    .iter()
+                    .map(|(r, t)| reprojection(r, t, &corners))
+                    .fold(f64::INFINITY, f64::min);
+                // Ours minimises the pixel error; theirs an error in space.
+                assert!(
+                    ours.reprojection_px <= best_theirs + 1e-3,
+                    "{name}: {ours:?}"
+                );
+                tags += 1;
+                let q = |r: &Rotation3<f64>| UnitQuaternion::from_rotation_matrix(r);
+                same += usize::from(theirs.iter().any(|(r, t)| {
+                    q(&ours.rotation).angle_to(&q(r)) < 1f64.to_radians()
+                        && (ours.translation_m - t).norm() < 0.01 * t.norm()
+                }));
+            }
+        }
+        // Measured: 33 of 47 within 1° and 1 %; the rest are far tags whose two minima are
+        // nearly as good, where the library keeps one that reprojects worse.
+        assert_eq!(tags, 47);
+        assert!(same >= 30, "{same} of {tags}");
     }
 }
