@@ -41,7 +41,7 @@ pub struct PerceptionConfig {
 impl Default for PerceptionConfig {
     fn default() -> Self {
         PerceptionConfig {
-            tag_size_m: 0.08,
+            tag_size_m: 0.10,
             crate_size_m: 0.15,
             max_range_m: 1.5,
             min_decision_margin: 30.0,
@@ -175,12 +175,15 @@ impl Perception {
                 let in_robot = camera_to_robot * Point3::from(p.translation_m);
                 let range_m = in_robot.coords.xy().norm();
                 let bearing_rad = in_robot.y.atan2(in_robot.x);
-                sightings.push(Sighting::Crate {
-                    tag_id: detection.id,
-                    centre,
-                    covariance: sighting_covariance(range_m, bearing_rad, robot, &self.config.landmarks),
-                    cone: None,
-                });
+                let noise = &self.config.landmarks.noise;
+                if let Ok(covariance) = sighting_covariance(range_m, bearing_rad, robot, noise) {
+                    sightings.push(Sighting::Crate {
+                        tag_id: detection.id,
+                        centre,
+                        covariance,
+                        cone: None,
+                    });
+                }
             }
             tags.push(SeenTag {
                 detection,
@@ -206,14 +209,18 @@ impl Perception {
                 }
                 None => floor_position(&self.intrinsics, &self.mount, robot, cone.base_px, 0.0),
             };
-            if let Some(p) = position.filter(|p| p.distance_to(robot.position()) <= self.config.max_range_m) {
-                let d = p.distance_to(robot.position());
-                let bearing = (p.y - robot.y).atan2(p.x - robot.x) - robot.theta;
-                sightings.push(Sighting::Cone {
-                    colour: cone.colour,
-                    position: p,
-                    covariance: sighting_covariance(d, bearing, robot, &self.config.landmarks),
-                });
+            let near = position.filter(|p| p.distance_to(robot.position()) <= self.config.max_range_m);
+            if let Some(p) = near {
+                let range_m = p.distance_to(robot.position());
+                let bearing_rad = (p.y - robot.y).atan2(p.x - robot.x) - robot.theta;
+                let noise = &self.config.landmarks.noise;
+                if let Ok(covariance) = sighting_covariance(range_m, bearing_rad, robot, noise) {
+                    sightings.push(Sighting::Cone {
+                        colour: cone.colour,
+                        position: p,
+                        covariance,
+                    });
+                }
             }
             seen_cones.push(SeenCone {
                 detection: cone,
