@@ -170,19 +170,20 @@ pub fn read_map(path: &Path) -> anyhow::Result<OccupancyGrid> {
 }
 
 /// The built-in worlds, by name.
-const BUILT_IN_WORLDS: [(&str, &str); 2] = [
+const BUILT_IN_WORLDS: [(&str, &str); 3] = [
     ("maze", include_str!("../../static/worlds/maze.world")),
     ("convex", include_str!("../../static/worlds/convex.world")),
+    ("warehouse", include_str!("../../static/worlds/warehouse.world")),
 ];
 
-/// A simulator world: a built-in name (`maze`, `convex`) or a `.world` file.
+/// A simulator world: a built-in name (`maze`, `convex`, `warehouse`) or a `.world` file.
 pub fn read_world(spec: &str) -> anyhow::Result<WorldFile> {
     if let Some((_, text)) = BUILT_IN_WORLDS.iter().find(|(name, _)| *name == spec) {
         return WorldFile::parse(text).with_context(|| format!("built-in world {spec}"));
     }
     let path = Path::new(spec);
     if path.extension().is_none_or(|e| e != "world") {
-        anyhow::bail!("{spec}: not a built-in world (maze, convex) nor a .world file");
+        anyhow::bail!("{spec}: not a built-in world (maze, convex, warehouse) nor a .world file");
     }
     WorldFile::parse(&read_text(path)?)
         .with_context(|| format!("{}: invalid world", path.display()))

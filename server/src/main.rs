@@ -253,7 +253,7 @@ struct ServeCli {
     /// Run the simulated robot this many times faster than real time.
     #[arg(long, default_value_t = 1.0)]
     speed: f64,
-    /// The simulator's world: `maze`, `convex` or a `.world` file.
+    /// The simulator's world: `maze`, `convex`, `warehouse` or a `.world` file.
     #[arg(long, default_value = "maze")]
     world: String,
     /// Seed of the simulator's noise.

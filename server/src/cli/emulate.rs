@@ -29,7 +29,7 @@ use std::time::{Duration, Instant};
 /// `botlab emulate`'s arguments.
 #[derive(clap::Args, Debug)]
 pub struct EmulateCli {
-    /// The world: `maze`, `convex` or a `.world` file.
+    /// The world: `maze`, `convex`, `warehouse` or a `.world` file.
     #[arg(default_value = "maze")]
     world: String,
     /// Seed of the simulator's noise.

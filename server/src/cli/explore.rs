@@ -43,7 +43,7 @@ enum CostArg {
 /// `botlab explore`'s arguments.
 #[derive(clap::Args, Debug)]
 pub struct ExploreCli {
-    /// The world: `maze`, `convex` or a `.world` file.
+    /// The world: `maze`, `convex`, `warehouse` or a `.world` file.
     #[arg(default_value = "maze")]
     world: String,
     /// Seed of the simulator's noise.
