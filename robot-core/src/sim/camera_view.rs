@@ -10,7 +10,12 @@
 //! a turn during the exposure), noise, 8 bits.
 //!
 //! Pixel coordinates are OpenCV's, as in [`CameraIntrinsics`]: pixel `(u, v)` is centred at
-//! `(u, v)`. Edges (between objects, and everywhere on a tag) are supersampled 2 × 2.
+//! `(u, v)` (the AprilTag library's corners are half a pixel further right and down). Pixels
+//! on an edge — between solids, faces or a tag's cells — average four rays.
+//!
+//! Fast enough for 10 Hz on one core: every pixel's ray is computed once, each 16 × 16 tile
+//! of the image tests only the solids whose bounding spheres it can see, and every solid is
+//! intersected in closed form.
 
 use image::RgbImage;
 use mbot_firmware::bounds::{check, OutOfRange};
@@ -41,7 +46,7 @@ pub struct CameraViewConfig {
     pub noise_sigma_levels: f64,
     /// The lens's blur, Gaussian standard deviation, px.
     pub blur_sigma_px: f64,
-    /// Gain: 1 exposes the brightest surfaces just below white.
+    /// Gain: at 1 the brightest surfaces (a lit yellow cone) come out near 220 of 255.
     pub exposure: f64,
     /// Relative standard deviation of the gain from frame to frame (auto-exposure hunting).
     pub exposure_jitter: f64,
@@ -131,7 +136,7 @@ const FLOOR_TEXELS: usize = 512;
 /// Noise streams of consecutive rows start this far apart (the golden ratio in 64 bits).
 const ROW_SEED_STEP: u64 = 0x9e37_79b9_7f4a_7c15;
 
-/// Rays start this far past a surface they leave, m.
+/// Hits nearer than this along a ray are its start, not a surface, m.
 const EPSILON_M: f64 = 1e-9;
 
 /// Where in a pixel the rays of a supersampled pixel go: a rotated grid, so that each of the
@@ -1317,5 +1322,59 @@ mod tests {
         )
         .expect_err("fx = 0");
         assert!(e.to_string().contains("intrinsics.fx"), "{e}");
+    }
+
+    /// On-CPU time of this thread, ns, where Linux tells it (wall time is inflated on a
+    /// machine shared with other work).
+    fn thread_cpu_ns() -> Option<u64> {
+        let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+        stat.split_whitespace().next()?.parse().ok()
+    }
+
+    /// `cargo test -p robot-core --release --lib render_speed -- --ignored --nocapture`
+    #[test]
+    #[ignore = "a benchmark: run in release"]
+    fn render_speed() {
+        let world = WorldFile::parse(include_str!("../../../static/worlds/warehouse.world"))
+            .expect("the warehouse");
+        let detector =
+            crate::perception::cones::ConeDetector::new(Default::default()).expect("detector");
+        for threads in [1, 2] {
+            let config = CameraViewConfig {
+                threads,
+                ..CameraViewConfig::default()
+            };
+            let started = std::time::Instant::now();
+            let view = CameraView::new(&world, pi_camera(), CameraMount::default(), config)
+                .expect("a valid camera");
+            let setup = started.elapsed();
+            let mut rng = StdRng::seed_from_u64(1);
+            let (mut wall, mut cpu, mut detect) = (Vec::new(), Vec::new(), Vec::new());
+            for k in 0..40 {
+                // A turn on the spot at the start, then across the arena.
+                let pose = Pose2::new(0.4 + 0.05 * f64::from(k), 1.25, 0.3 * f64::from(k));
+                let (t0, c0) = (std::time::Instant::now(), thread_cpu_ns());
+                let image = view.render(pose, &mut rng);
+                let (t1, c1) = (t0.elapsed(), thread_cpu_ns());
+                wall.push(t1.as_secs_f64() * 1e3);
+                cpu.extend(c0.zip(c1).map(|(a, b)| (b - a) as f64 * 1e-6));
+                let t2 = std::time::Instant::now();
+                std::hint::black_box(detector.detect(&image));
+                detect.push(t2.elapsed().as_secs_f64() * 1e3);
+            }
+            let median = |v: &mut Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+            };
+            eprintln!(
+                "{threads} thread(s): set-up {:.0} ms; render median {:.1} ms wall, {:.1} ms on \
+                 this thread's CPU, max {:.1} ms wall; cone detection median {:.1} ms",
+                setup.as_secs_f64() * 1e3,
+                median(&mut wall),
+                median(&mut cpu),
+                wall.iter().copied().fold(0.0, f64::max),
+                median(&mut detect),
+            );
+        }
     }
 }
