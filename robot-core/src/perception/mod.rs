@@ -2,6 +2,7 @@
 //! camera's calibration, and the landmarks — crates and drop-off cones — that repeated
 //! sightings place in the map.
 
+pub mod calibration;
 pub mod tag36h11;
 pub mod tags;
 
