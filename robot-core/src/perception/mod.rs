@@ -2,9 +2,13 @@
 //! camera's calibration, and the landmarks — crates and drop-off cones — that repeated
 //! sightings place in the map.
 
+pub mod calibration;
+pub mod cones;
+pub mod image_input;
 pub mod landmarks;
 pub mod pipeline;
 pub mod tag36h11;
+pub mod tag_pose;
 pub mod tags;
 
 use serde::{Deserialize, Serialize};
