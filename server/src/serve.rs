@@ -15,7 +15,6 @@ use crate::runtime::sim_link::SimLink;
 use crate::runtime::Runtime;
 use anyhow::{bail, ensure, Context, Result};
 use robot_core::camera::CameraIntrinsics;
-use robot_core::perception::pipeline::Perception;
 use robot_core::sim::camera_view::CameraView;
 use std::io::Write;
 use std::net::SocketAddr;
@@ -160,12 +159,12 @@ async fn serve(args: ServeArgs) -> Result<bool> {
     };
     let (_perception, perception) = match camera {
         Some(camera) => {
-            let pipeline = Perception::new(
+            let (worker, streams) = PerceptionWorker::start(
+                camera,
                 config.perception.clone(),
-                *camera.intrinsics(),
                 config.camera.mount,
+                pose,
             )?;
-            let (worker, streams) = PerceptionWorker::start(camera, pipeline, pose);
             (Some(worker), streams)
         }
         None => (None, no_camera()),

@@ -2,13 +2,15 @@
 //! and green ones attached to the crate they stand on), all placed in the map with the robot's
 //! pose at the frame's time, and the landmark map updated with what is sure enough to count.
 
-use super::cones::{floor_position, ConeDetection, ConeDetector, ConeDetectorConfig};
-use super::landmarks::{sighting_covariance, LandmarkConfig, LandmarkMap, Sighting};
+use super::cones::{cone_centre, ConeDetection, ConeDetector, ConeDetectorConfig};
+use super::landmarks::{
+    sighting_covariance, LandmarkConfig, LandmarkError, LandmarkMap, Sighting,
+};
 use super::tag_pose::{crate_centre, estimate_pose, TagPose};
 use super::tags::{TagDetection, TagDetector, TagDetectorConfig, TagDetectorError};
 use super::ConeColour;
 use crate::camera::{CameraIntrinsics, CameraMount};
-use crate::geometry::{Point2, Pose2};
+use crate::geometry::Pose2;
 use image::RgbImage;
 use mbot_firmware::bounds::{check, OutOfRange};
 use nalgebra::{Point3, Vector3};
@@ -23,6 +25,9 @@ pub struct PerceptionConfig {
     pub tag_size_m: f64,
     /// The crates' edge (cubes, a tag centred on a face), m.
     pub crate_size_m: f64,
+    /// The drop-off cones' base radius, m: a cone's position is its base's centre, this far
+    /// beyond the edge the camera sees.
+    pub cone_base_radius_m: f64,
     /// Tags farther than this are shown but not placed: their error grows with the square of
     /// the range.
     pub max_range_m: f64,
@@ -43,6 +48,7 @@ impl Default for PerceptionConfig {
         PerceptionConfig {
             tag_size_m: 0.10,
             crate_size_m: 0.15,
+            cone_base_radius_m: 0.08,
             max_range_m: 1.5,
             min_decision_margin: 30.0,
             max_reprojection_px: 2.0,
@@ -58,6 +64,7 @@ impl PerceptionConfig {
     pub fn validate(&self) -> Result<(), OutOfRange> {
         check("tag_size_m", self.tag_size_m, 0.01, 1.0)?;
         check("crate_size_m", self.crate_size_m, self.tag_size_m, 2.0)?;
+        check("cone_base_radius_m", self.cone_base_radius_m, 0.0, 0.5)?;
         check("max_range_m", self.max_range_m, 0.1, 5.0)?;
         check("min_decision_margin", self.min_decision_margin, 0.0, 255.0)?;
         check("max_reprojection_px", self.max_reprojection_px, 0.01, 50.0)?;
@@ -136,7 +143,9 @@ impl Perception {
         Ok(Perception {
             tags: TagDetector::new(config.detector)?,
             cones: ConeDetector::new(config.cones.clone())?,
-            landmarks: LandmarkMap::new(config.landmarks.clone())?,
+            landmarks: LandmarkMap::new(config.landmarks.clone()).map_err(|e| match e {
+                LandmarkError::Config(e) => PerceptionError::Config(e.within("landmarks")),
+            })?,
             config,
             intrinsics,
             mount,
@@ -207,7 +216,14 @@ impl Perception {
                     }
                     None
                 }
-                None => floor_position(&self.intrinsics, &self.mount, robot, cone.base_px, 0.0),
+                None => cone_centre(
+                    &self.intrinsics,
+                    &self.mount,
+                    robot,
+                    cone.base_px,
+                    0.0,
+                    self.config.cone_base_radius_m,
+                ),
             };
             let near = position.filter(|p| p.distance_to(robot.position()) <= self.config.max_range_m);
             if let Some(p) = near {

@@ -187,8 +187,8 @@ fn file(content_type: &'static str, name: &str, body: Vec<u8>) -> Response {
 }
 
 /// `GET /api/landmarks`: every landmark and the course's printout of the confirmed crates.
-pub async fn landmarks(State(s): Shared) -> Json<Arc<LandmarksUpdate>> {
-    Json(s.perception.landmarks.borrow().clone())
+pub async fn landmarks(State(s): Shared) -> Json<LandmarksUpdate> {
+    Json(LandmarksUpdate::clone(&s.perception.landmarks.borrow()))
 }
 
 /// The newest camera frame, or 404 `no_frame` (no camera, or none processed yet).
@@ -204,8 +204,8 @@ fn latest_frame(s: &AppState) -> Result<Arc<CameraUpdate>, ApiError> {
 }
 
 /// `GET /api/camera`: what perception found on the newest frame.
-pub async fn camera(State(s): Shared) -> Result<Json<Arc<CameraUpdate>>, ApiError> {
-    latest_frame(&s).map(Json)
+pub async fn camera(State(s): Shared) -> Result<Json<CameraUpdate>, ApiError> {
+    latest_frame(&s).map(|frame| Json(CameraUpdate::clone(&frame)))
 }
 
 /// `GET /api/camera/frame.jpg`: the newest frame itself.

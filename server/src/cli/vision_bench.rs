@@ -19,7 +19,7 @@ use anyhow::{ensure, Context, Result};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use robot_core::camera::{CameraIntrinsics, CameraMount};
-use robot_core::eval::stats::Summary;
+use robot_core::eval::Summary;
 use robot_core::exploration::ExplorationState;
 use robot_core::geometry::{Point2, Pose2};
 use robot_core::perception::landmarks::{Landmark, LandmarkKind};
@@ -240,35 +240,31 @@ fn accuracy(
     let mut rng = StdRng::seed_from_u64(seed);
     let size = config.perception.crate_size_m;
     let tag = config.perception.tag_size_m;
+    // One crate at the origin, its front (+x) and left (+y) faces tagged; the robot moves.
+    let text = format!(
+        "start 0 0 0\nwall -5 -5 5 -5\nwall 5 -5 5 5\nwall 5 5 -5 5\nwall -5 5 -5 -5\n\
+         crate 0 0 0 {size} {tag} 0 1 red\n"
+    );
+    let world = WorldFile::parse(&text)?;
+    let view_config = CameraViewConfig {
+        threads: 1,
+        ..config.camera.sim
+    };
+    let view = CameraView::new(&world, intrinsics, mount, view_config)?;
+    let centre = Point2::new(0.0, 0.0);
     let mut errors: Vec<(f64, f64)> = Vec::new();
     let mut placed_views = 0;
-    for v in 0..views {
-        let centre = Point2::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
-        let heading = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+    for _ in 0..views {
         let range = rng.random_range(BINS[0]..BINS[3]);
         // Seen from up to 50° off the front face's normal, the crate anywhere across the view.
-        let off = rng.random_range(-50f64..50.0).to_radians();
-        let look = heading + off;
-        let robot_at = Point2::new(
-            centre.x + (range + size / 2.0 + mount.position_m[0]) * look.cos(),
-            centre.y + (range + size / 2.0 + mount.position_m[0]) * look.sin(),
-        );
+        let look = rng.random_range(-50f64..50.0).to_radians();
+        let reach = range + size / 2.0 + mount.position_m[0];
         let bearing = rng.random_range(-20f64..20.0).to_radians();
-        let robot = Pose2::new(robot_at.x, robot_at.y, look + std::f64::consts::PI + bearing);
-        let cone = if v % 2 == 0 { "red" } else { "green" };
-        let text = format!(
-            "start 0 0 0\nwall -5 -5 5 -5\nwall 5 -5 5 5\nwall 5 5 -5 5\nwall -5 5 -5 -5\n\
-             crate {} {} {heading} {size} {tag} {} {} {cone}\n",
-            centre.x,
-            centre.y,
-            2 * (v % 200),
-            2 * (v % 200) + 1
+        let robot = Pose2::new(
+            reach * look.cos(),
+            reach * look.sin(),
+            look + std::f64::consts::PI + bearing,
         );
-        let world = WorldFile::parse(&text)?;
-        let view = CameraView::new(&world, intrinsics, mount, CameraViewConfig {
-            threads: 1,
-            ..config.camera.sim
-        })?;
         let image = view.render(robot, &mut rng);
         // A fresh landmark map each view: only the placements are measured here.
         let mut perception = Perception::new(config.perception.clone(), intrinsics, mount)?;
@@ -340,9 +336,12 @@ fn exploration(config: &RobotConfig, seed: u64, speed: f64, run_time_s: f64) -> 
         .build()?;
     let (status, landmarks) = rt.block_on(async {
         let camera = SimCamera::new(view, config.camera.sim.rate_hz, seed, runtime.streams.pose.clone());
-        let perception = Perception::new(config.perception.clone(), intrinsics, config.camera.mount)?;
-        let (_worker, streams) =
-            PerceptionWorker::start(Box::new(camera), perception, runtime.streams.pose.clone());
+        let (_worker, streams) = PerceptionWorker::start(
+            Box::new(camera),
+            config.perception.clone(),
+            config.camera.mount,
+            runtime.streams.pose.clone(),
+        )?;
         tokio::time::sleep(Duration::from_secs_f64(1.0 / speed)).await;
         runtime
             .request(Request::ExplorationStart)

@@ -9,7 +9,8 @@ use image::codecs::jpeg::JpegEncoder;
 use robot_core::geometry::Pose2;
 use robot_core::scan::StampedPose;
 use robot_core::perception::landmarks::Landmark;
-use robot_core::perception::pipeline::{FrameResult, Perception};
+use robot_core::camera::CameraMount;
+use robot_core::perception::pipeline::{FrameResult, Perception, PerceptionConfig, PerceptionError};
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -95,9 +96,14 @@ impl PerceptionWorker {
     /// Must be called within the tokio runtime (a task collects the poses).
     pub fn start(
         mut camera: Box<dyn Camera>,
-        mut perception: Perception,
+        config: PerceptionConfig,
+        mount: CameraMount,
         mut pose: watch::Receiver<PoseUpdate>,
-    ) -> (Self, PerceptionStreams) {
+    ) -> Result<(Self, PerceptionStreams), PerceptionError> {
+        let intrinsics = *camera.intrinsics();
+        // The detector is made on the thread it runs on (the C library's is not `Send`); its
+        // settings are checked here, so that a bad one stops `serve` before it starts.
+        drop(Perception::new(config.clone(), intrinsics, mount)?);
         let (camera_tx, camera_rx) = watch::channel(None);
         let (landmarks_tx, landmarks_rx) = watch::channel(Arc::new(LandmarksUpdate::default()));
         let (failure_tx, failure_rx) = watch::channel(None);
@@ -126,6 +132,13 @@ impl PerceptionWorker {
             .name("perception".into())
             .spawn(move || {
                 let name = camera.name();
+                let mut perception = match Perception::new(config, intrinsics, mount) {
+                    Ok(p) => p,
+                    Err(e) => {
+                        let _ = failure_tx.send(Some(e.to_string()));
+                        return;
+                    }
+                };
                 tracing::info!("perception: camera {name}");
                 let mut seq = 0u64;
                 let mut confirmed = 0usize;
@@ -180,14 +193,14 @@ impl PerceptionWorker {
                 }
             })
             .ok();
-        (
+        Ok((
             PerceptionWorker { stop, thread },
             PerceptionStreams {
                 camera: camera_rx,
                 landmarks: landmarks_rx,
                 failure: failure_rx,
             },
-        )
+        ))
     }
 }
 
