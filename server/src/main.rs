@@ -129,6 +129,9 @@ enum Command {
         #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=100))]
         runs: u32,
     },
+    /// The camera's intrinsics and distortion from photos of an AprilGrid board, written as a
+    /// camera file; or the board to print (`--print-board`).
+    CameraCalibrate(cli::camera_calibrate::CameraCalibrateCli),
     /// Drive 1 m straight and turn 180° on a slippery floor: odometry, gyrodometry and IMU
     /// heading against the true pose.
     OdometryTest {
@@ -394,6 +397,7 @@ fn main() -> ExitCode {
     let outcome = match args.command.unwrap_or(Command::Serve(ServeCli::default())) {
         Command::Serve(cli) => serve::run(cli.into()),
         Command::Explore(cli) => cli::explore::run(cli),
+        Command::CameraCalibrate(cli) => cli::camera_calibrate::run(cli),
         Command::Emulate(cli) => cli::emulate::run(cli),
         Command::WsBench {
             clients,

@@ -2,6 +2,7 @@
 
 pub mod astar_test;
 pub mod calibrate;
+pub mod camera_calibrate;
 pub mod emulate;
 pub mod explore;
 pub mod link_bench;
