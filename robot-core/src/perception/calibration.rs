@@ -1,6 +1,10 @@
 //! Camera calibration from an AprilTag grid board, as Zhang (2000) and OpenCV's
 //! `calibrateCamera` do it with a checkerboard: the tag detector gives each tag's corners and
 //! ID, so every corner's place on the board is known without a corner finder.
+//!
+//! Pixel coordinates are the detector's, and [`CameraIntrinsics`]': the image's top-left
+//! corner at (0, 0), so pixel centres sit at half-integers. OpenCV puts them at integers: its
+//! cx and cy for the same camera are 0.5 px less.
 
 use image::GrayImage;
 use nalgebra::{
@@ -18,7 +22,9 @@ use super::tags::TagDetection;
 use crate::camera::{CameraIntrinsics, MAX_SIDE_PX};
 use mbot_firmware::bounds::{check, OutOfRange};
 
-/// A Kalibr-style AprilGrid: tag36h11 tags in `cols` × `rows`, IDs row-major from `first_id`.
+/// A Kalibr-style AprilGrid: tag36h11 tags in `cols` × `rows`, IDs row-major from `first_id`
+/// at the top-left as printed (Kalibr starts at the bottom-left and gives the gap as a share of
+/// the tag, not in metres).
 ///
 /// The board frame has its origin at the top-left corner (as printed) of the first tag's black
 /// square, x to the right, y down the rows and z into the board, so a camera facing the board
