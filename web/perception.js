@@ -82,13 +82,15 @@ export function describeLandmark(l) {
 
 /**
  * Draws what perception found over a frame drawn `scale` CSS px per image px: tag quads with
- * their ids (solid when the tag placed its crate, with a dot at its centre; dashed when it was
- * seen but not close or sure enough), cone boxes in their colour with the confidence.
+ * their ids below them (solid when the tag placed its crate, with a dot at its centre; dashed
+ * when it was seen but not close or sure enough), cone boxes in their colour with the
+ * confidence above them (a cone on a crate stands above its tags). Labels stay on the frame.
  * @param {CanvasRenderingContext2D} ctx
  * @param {CameraInfo} info
  * @param {number} scale
  */
 export function drawDetections(ctx, info, scale) {
+  const box = { w: info.width * scale, h: info.height * scale };
   ctx.font = '12px system-ui, sans-serif';
   ctx.textBaseline = 'bottom';
   ctx.lineJoin = 'round';
@@ -117,8 +119,8 @@ export function drawDetections(ctx, info, scale) {
       ctx.fill();
       ctx.stroke();
     }
-    const top = corners.reduce((a, b) => (b[1] < a[1] ? b : a));
-    label(ctx, `tag ${tag.id}${placed ? ' · crate' : ''}`, top[0] * scale, top[1] * scale - 3, TAG_COLOUR, '#06262e');
+    const left = Math.min(...corners.map((c) => c[0])), bottom = Math.max(...corners.map((c) => c[1]));
+    label(ctx, `tag ${tag.id}${placed ? ' · crate' : ''}`, left * scale, bottom * scale + 18, TAG_COLOUR, '#06262e', box);
   }
   for (const cone of info.cones ?? []) {
     const [x0, y0, x1, y1] = cone.bbox_px;
@@ -135,26 +137,28 @@ export function drawDetections(ctx, info, scale) {
     }
     const on = cone.on_tag !== null && cone.on_tag !== undefined ? ` on ${cone.on_tag}` : '';
     label(ctx, `${cone.colour} ${Number(cone.confidence).toFixed(2)}${on}`, x0 * scale, y0 * scale - 3, colour,
-      cone.colour === 'yellow' ? '#1b2230' : '#fff');
+      cone.colour === 'yellow' ? '#1b2230' : '#fff', box);
   }
 }
 
 /**
- * Text on a filled box, bottom-left at (x, y), kept inside the top edge.
+ * Text on a filled box, bottom-left at (x, y), moved inside the frame `box`.
  * @param {CanvasRenderingContext2D} ctx
  * @param {string} text
  * @param {number} x
  * @param {number} y
  * @param {string} background
  * @param {string} colour
+ * @param {{w: number, h: number}} box
  */
-function label(ctx, text, x, y, background, colour) {
+function label(ctx, text, x, y, background, colour, box) {
   const w = ctx.measureText(text).width + 6;
-  const yy = Math.max(y, 15);
+  const xx = Math.max(0, Math.min(x, box.w - w));
+  const yy = Math.max(15, Math.min(y, box.h));
   ctx.fillStyle = background;
-  ctx.fillRect(x, yy - 15, w, 15);
+  ctx.fillRect(xx, yy - 15, w, 15);
   ctx.fillStyle = colour;
-  ctx.fillText(text, x + 3, yy - 1);
+  ctx.fillText(text, xx + 3, yy - 1);
 }
 
 /** A decoded image: an `ImageBitmap`, or anything with a size that can be let go. */

@@ -85,10 +85,11 @@ describe('the camera and the landmarks', () => {
     await screenshot(page, 'camera-live');
   });
 
-  it(warehouse ? 'landmarks arrive, are listed and drawn on the map' : 'no landmarks in this world: none listed or drawn', async () => {
+  it('the landmarks: in the warehouse they arrive, are listed and drawn on the map; elsewhere there are none', async () => {
     const { page } = dash;
     await page.click('[data-tab="camera"]');
     if (!warehouse) {
+      console.log('# not the warehouse: checking that no landmarks are shown');
       await page.waitForTimeout(1000);
       const r = (await rest(server.url, 'GET', '/api/landmarks')).json;
       assert.deepEqual(r.landmarks, [], 'landmarks in a world without crates');
@@ -107,6 +108,7 @@ describe('the camera and the landmarks', () => {
       clearInterval(turn);
       await rest(server.url, 'POST', '/api/teleop', { vx: 0, wz: 0 });
     }
+    console.log(`# warehouse: landmark ${JSON.stringify(landmark)}`);
     await page.waitForSelector('#landmark-list li', { timeout: 5000 });
     const mean = Array.isArray(landmark.mean) ? landmark.mean : [landmark.mean.x, landmark.mean.y];
     await freezeView(page);

@@ -117,6 +117,22 @@ describe('detections over a frame', () => {
   });
 });
 
+describe('detection labels', () => {
+  it('stay on the frame: a tag\'s below its quad, a cone\'s above its box, pushed in from the edges', () => {
+    const { ctx, calls } = recorder();
+    drawDetections(ctx, {
+      seq: 1, time_us: 0, camera: 'sim', width: 640, height: 480, process_ms: 1, sightings: 0,
+      tags: [{ id: 9, hamming: 0, decision_margin: 50, center_px: [20, 465], corners_px: [[10, 450], [30, 450], [30, 478], [10, 478]], pose: null, crate_centre: null }],
+      cones: [{ colour: 'yellow', bbox_px: [620, 0, 640, 30], base_px: [630, 30], area_px: 400, confidence: 0.5, on_tag: null, position: null }],
+    }, 0.5);
+    const boxes = calls.filter((c) => c[0] === 'fillRect').map((c) => c.slice(1));
+    // 'tag 9' is 36 px wide here; below the quad would be past the bottom (240): it sits on it.
+    assert.deepEqual(boxes[0], [5, 225, 36, 15]);
+    // 'yellow 0.50' (72 px) at the top right corner.
+    assert.deepEqual(boxes[1], [248, 0, 72, 15]);
+  });
+});
+
 describe('the frame decoder', () => {
   it('drops frames that arrive while one decodes, and closes the image a newer one replaces', async () => {
     /** @type {Array<(v: any) => void>} */
