@@ -14,6 +14,8 @@ use crate::files::read_world;
 use crate::runtime::camera::SimCamera;
 use crate::runtime::perception::PerceptionWorker;
 use crate::runtime::sim_link::SimLink;
+use crate::runtime::navigation::Goal;
+use crate::runtime::state::NavStatus;
 use crate::runtime::{Request, Runtime};
 use anyhow::{ensure, Context, Result};
 use rand::rngs::StdRng;
@@ -318,6 +320,31 @@ fn accuracy(
     })
 }
 
+/// The longest a tour's leg may take, s of robot time.
+const TOUR_LEG_S: f64 = 30.0;
+
+/// Where to look from: 0.6 m in front of each tagged face of every crate and of every cone,
+/// facing it.
+fn tour(world: &WorldFile, crate_size_m: f64) -> Vec<Goal> {
+    let standoff = 0.6;
+    let facing = |target: Point2, direction: f64, reach: f64| Goal {
+        position: Point2::new(
+            target.x + reach * direction.cos(),
+            target.y + reach * direction.sin(),
+        ),
+        theta: Some(direction + std::f64::consts::PI),
+    };
+    let faces = world.crates.iter().flat_map(|c| {
+        [0.0, std::f64::consts::FRAC_PI_2]
+            .map(|side| facing(c.centre, c.heading_rad + side, crate_size_m / 2.0 + standoff))
+    });
+    let cones = world.cones.iter().map(|c| {
+        let towards_start = (world.start.y - c.position.y).atan2(world.start.x - c.position.x);
+        facing(c.position, towards_start, standoff)
+    });
+    faces.chain(cones).collect()
+}
+
 /// How close a confirmed landmark must be to its object to count as it: the course's outer
 /// scoring ring.
 const MATCH_M: f64 = 0.15;
@@ -347,16 +374,39 @@ fn exploration(config: &RobotConfig, seed: u64, speed: f64, run_time_s: f64) -> 
             .request(Request::ExplorationStart)
             .await
             .map_err(|e| anyhow::anyhow!(e.message))?;
+        let time_s = || runtime.streams.status.borrow().time_s;
         loop {
             tokio::time::sleep(Duration::from_millis(200)).await;
             let s = runtime.streams.status.borrow().clone();
-            let done = s.exploration.state.is_some_and(ExplorationState::is_final);
-            if done || s.time_s > run_time_s {
-                runtime.shutdown().await;
-                let landmarks = streams.landmarks.borrow().clone();
-                return anyhow::Ok((s, landmarks));
+            if s.exploration.state.is_some_and(ExplorationState::is_final) || s.time_s > run_time_s {
+                break;
             }
         }
+        // The warehouse is small: exploring it sees little from close by. Then a tour past
+        // every tagged face and drop-off, as a robot looking for them would drive.
+        for goal in tour(&world, config.perception.crate_size_m) {
+            if time_s() > run_time_s {
+                break;
+            }
+            if runtime.request(|r| Request::Goal(goal, r)).await.is_err() {
+                continue;
+            }
+            let started = time_s();
+            loop {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                let s = runtime.streams.status.borrow().clone();
+                let driving = matches!(s.navigation, NavStatus::Following { .. });
+                if !driving || s.time_s > started + TOUR_LEG_S || s.time_s > run_time_s {
+                    break;
+                }
+            }
+            // A look from there before the next leg.
+            tokio::time::sleep(Duration::from_secs_f64(1.0 / speed)).await;
+        }
+        let s = runtime.streams.status.borrow().clone();
+        runtime.shutdown().await;
+        let landmarks = streams.landmarks.borrow().clone();
+        anyhow::Ok((s, landmarks))
     })?;
     let confirmed: Vec<&Landmark> = landmarks.landmarks.iter().filter(|l| l.confirmed).collect();
     let j = judge(&world, &confirmed);
