@@ -226,6 +226,9 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// The tag36h11 tags on PNG or JPEG photos, and with a camera file and the tags' size,
+    /// their poses.
+    DetectTags(cli::detect_tags::DetectTagsCli),
     /// Run a Moving AI scenario file and compare with its optimal lengths.
     Movingai {
         /// The `.map` grid.
@@ -404,6 +407,7 @@ fn main() -> ExitCode {
         Command::LinkBench { seconds, json } => cli::link_bench::run(seconds, json),
         Command::AstarTest { dir, repeats, json } => cli::astar_test::run(&dir, repeats, json),
         Command::Movingai { map, scen, json } => cli::movingai::run(&map, &scen, json),
+        Command::DetectTags(cli) => cli::detect_tags::run(cli),
         Command::Slam {
             log,
             mode,

@@ -2,6 +2,7 @@
 
 pub mod astar_test;
 pub mod calibrate;
+pub mod detect_tags;
 pub mod emulate;
 pub mod explore;
 pub mod link_bench;
