@@ -85,6 +85,12 @@ pub fn load_image(bytes: &[u8]) -> Result<DynamicImage, ImageInputError> {
             height,
         });
     }
+    if format == ImageFormat::Png && png_palette_is_partial(bytes) {
+        return Err(ImageInputError::Corrupt {
+            format: name,
+            reason: "its palette (PLTE) is not whole RGB entries".into(),
+        });
+    }
     let mut limits = header_limits;
     limits.max_image_width = Some(MAX_SIDE_PX);
     limits.max_image_height = Some(MAX_SIDE_PX);
@@ -117,6 +123,21 @@ fn png_header_size(bytes: &[u8]) -> Option<(u32, u32)> {
     }
     let word = |at: usize| u32::from_be_bytes([ihdr[at], ihdr[at + 1], ihdr[at + 2], ihdr[at + 3]]);
     Some((word(8), word(12)))
+}
+
+/// Whether a PLTE chunk's length is not a multiple of three, which the PNG standard forbids
+/// and png 0.18.1 panics expanding (image-rs/image-png#694; found again by fuzzing here).
+fn png_palette_is_partial(bytes: &[u8]) -> bool {
+    let mut at = 8;
+    while let Some(header) = bytes.get(at..at + 8) {
+        let length = u32::from_be_bytes([header[0], header[1], header[2], header[3]]) as usize;
+        if &header[4..8] == b"PLTE" && length % 3 != 0 {
+            return true;
+        }
+        // Length, type, data and CRC.
+        at = at.saturating_add(12).saturating_add(length);
+    }
+    false
 }
 
 /// Whether the file ends as a whole one does: a PNG with its IEND chunk, a JPEG with its
@@ -241,6 +262,33 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_palette_of_partial_rgb_entries_is_refused_rather_than_panicking() {
+        // fuzz/run image_input's finding, as map_png's before it: a 2 × 2 indexed PNG whose
+        // PLTE chunk is four RGB entries and one byte.
+        let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+        let mut chunk = |kind: &[u8; 4], data: &[u8]| {
+            png.extend_from_slice(&(data.len() as u32).to_be_bytes());
+            let mut crc = flate2::Crc::new();
+            crc.update(kind);
+            crc.update(data);
+            png.extend_from_slice(kind);
+            png.extend_from_slice(data);
+            png.extend_from_slice(&crc.sum().to_be_bytes());
+        };
+        chunk(b"IHDR", &[0, 0, 0, 2, 0, 0, 0, 2, 8, 3, 0, 0, 0]);
+        chunk(
+            b"PLTE",
+            &[0, 0, 0, 26, 255, 255, 128, 128, 128, 68, 200, 131, 154],
+        );
+        let mut rows = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::default());
+        std::io::Write::write_all(&mut rows, &[0, 0, 1, 0, 2, 3]).expect("in memory");
+        chunk(b"IDAT", &rows.finish().expect("in memory"));
+        chunk(b"IEND", &[]);
+        let e = load_image(&png).expect_err("a partial palette");
+        assert!(e.to_string().contains("palette"), "{e}");
     }
 
     #[test]

@@ -77,7 +77,8 @@ pub enum TagPoseError {
     /// The tag size or the camera is outside its range.
     #[error("tag pose: {0}")]
     Config(#[from] OutOfRange),
-    /// The corners are not a quadrilateral a square in front of the camera images to.
+    /// The corners are not a quadrilateral a square in front of the camera images to, or lie
+    /// far outside the image.
     #[error("tag pose: the corners are not the image of a square in front of the camera")]
     Degenerate,
 }
@@ -92,7 +93,13 @@ pub fn solve_tag_pose(
     check("tag_size_m", tag_size_m, 0.001, 10.0)?;
     camera.validate()?;
     let pixels = corners_px.map(|[u, v]| Pixel::new(u, v));
-    if pixels.iter().any(|p| !p.x.is_finite() || !p.y.is_finite()) {
+    // A corner more than the image's size outside it is no tag this camera saw (and far
+    // enough out, its reprojection overflows: found by fuzzing).
+    let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+    if pixels
+        .iter()
+        .any(|p| !(-w..=2.0 * w).contains(&p.x) || !(-h..=2.0 * h).contains(&p.y))
+    {
         return Err(TagPoseError::Degenerate);
     }
     let rays = pixels.map(|p| {
@@ -318,10 +325,11 @@ fn refine(
             break;
         }
     }
-    Some(TagPose {
+    let reprojection_px = (r.norm_squared() / 4.0).sqrt();
+    reprojection_px.is_finite().then_some(TagPose {
         rotation,
         translation_m: translation,
-        reprojection_px: (r.norm_squared() / 4.0).sqrt(),
+        reprojection_px,
     })
 }
 
@@ -522,7 +530,14 @@ mod tests {
             [340.0, 260.0],
             [300.0, 260.0],
         ];
-        for corners in [line, point, nan, back] {
+        // The fuzzer's: two corners 1e154 px away.
+        let far = [
+            [300.0, 2.7e154],
+            [2.7e154, 8.2e-320],
+            [2.0, -2.0],
+            [1.7e-77, 0.16],
+        ];
+        for corners in [line, point, nan, back, far] {
             assert_eq!(
                 solve_tag_pose(&corners, &camera, TAG_M),
                 Err(TagPoseError::Degenerate),

@@ -10,11 +10,16 @@ use super::tag36h11;
 use crate::camera::MAX_SIDE_PX;
 use mbot_firmware::bounds::{check, OutOfRange};
 
+/// The side of the library's threshold tiles, px of the decimated image.
+const THRESHOLD_TILE_PX: u32 = 4;
+
 /// The detector's settings; the defaults are the library's own.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TagDetectorConfig {
     /// Quads are looked for on an image this many times smaller; decoding uses all pixels.
+    /// 1.5 or a whole number: the library decimates by the whole part but scales the corners
+    /// back by the value, so 2.5 puts every quad in the wrong place.
     pub decimation: f64,
     /// Gaussian blur before segmentation, px (0 = none).
     pub blur_sigma_px: f64,
@@ -39,12 +44,23 @@ impl Default for TagDetectorConfig {
 }
 
 impl TagDetectorConfig {
-    /// Decimation 1…8, blur 0…5 px, up to 3 bits corrected, margin 0…255.
+    /// Decimation 1…8, blur 0…5 px, up to 3 bits corrected, margin 0…255 (the detector also
+    /// needs the decimation to be 1.5 or whole).
     pub fn validate(&self) -> Result<(), OutOfRange> {
         check("decimation", self.decimation, 1.0, 8.0)?;
         check("blur_sigma_px", self.blur_sigma_px, 0.0, 5.0)?;
         check("max_hamming", f64::from(self.max_hamming), 0.0, 3.0)?;
         check("min_decision_margin", self.min_decision_margin, 0.0, 255.0)
+    }
+
+    /// A side after decimation, as the library computes it.
+    fn decimated(&self, side_px: u32) -> u32 {
+        if self.decimation == 1.5 {
+            side_px / 3 * 2
+        } else {
+            // Validated: a whole number 1…8.
+            1 + side_px.saturating_sub(1) / self.decimation as u32
+        }
     }
 }
 
@@ -71,6 +87,9 @@ pub enum TagDetectorError {
     /// A setting is outside its range.
     #[error("tag detector: {0}")]
     Config(#[from] OutOfRange),
+    /// A decimation the library cannot undo.
+    #[error("tag detector: decimation = {0} must be 1.5 or a whole number")]
+    Decimation(f64),
     /// The image is empty or larger than a camera delivers.
     #[error("image is {width} × {height} px; sides must be 1…{MAX_SIDE_PX}")]
     ImageSize {
@@ -95,6 +114,9 @@ impl TagDetector {
     /// time does; the robot runs detection beside the autonomy on two cores).
     pub fn new(config: TagDetectorConfig) -> Result<Self, TagDetectorError> {
         config.validate()?;
+        if config.decimation != 1.5 && config.decimation.fract() != 0.0 {
+            return Err(TagDetectorError::Decimation(config.decimation));
+        }
         let mut detector = apriltag::Detector::builder()
             .add_family_bits(apriltag::Family::tag_36h11(), config.max_hamming as usize)
             .build()
@@ -111,7 +133,9 @@ impl TagDetector {
         &self.config
     }
 
-    /// Every tag36h11 tag in `image`, in the library's order.
+    /// Every tag36h11 tag in `image`, in the library's order. A frame less than one of the
+    /// library's 4 px threshold tiles across after decimation holds no tag, and is not given
+    /// to the library: its thresholding reads outside the image then (found by fuzzing).
     pub fn detect(&mut self, image: &GrayImage) -> Result<Vec<TagDetection>, TagDetectorError> {
         let min_margin = self.config.min_decision_margin;
         Ok(self
@@ -141,6 +165,11 @@ impl TagDetector {
         let (width, height) = image.dimensions();
         if width == 0 || height == 0 || width > MAX_SIDE_PX || height > MAX_SIDE_PX {
             return Err(TagDetectorError::ImageSize { width, height });
+        }
+        if self.config.decimated(width) < THRESHOLD_TILE_PX
+            || self.config.decimated(height) < THRESHOLD_TILE_PX
+        {
+            return Ok(Vec::new());
         }
         let (w, h) = (width as usize, height as usize);
         let mut buffer = apriltag::Image::zeros_with_stride(w, h, w)
@@ -197,6 +226,37 @@ mod tests {
         let mut detector = TagDetector::new(TagDetectorConfig::default()).expect("detector");
         let err = detector.detect(&GrayImage::new(0, 0)).expect_err("empty");
         assert!(matches!(err, TagDetectorError::ImageSize { .. }));
+    }
+
+    #[test]
+    fn a_frame_smaller_than_a_threshold_tile_has_no_tags() {
+        for decimation in [1.0, 1.5, 2.0, 8.0] {
+            let config = TagDetectorConfig {
+                decimation,
+                ..TagDetectorConfig::default()
+            };
+            let mut detector = TagDetector::new(config).expect("detector");
+            // The fuzzer's 4 × 3 frame, and the largest still too small at each decimation.
+            let side = (4.0 * decimation).ceil() as u32 - 1;
+            for (w, h) in [(4, 3), (side, 200), (200, side)] {
+                let frame = GrayImage::from_pixel(w, h, image::Luma([128]));
+                assert_eq!(detector.detect(&frame), Ok(Vec::new()), "{w} × {h}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_decimation_the_library_cannot_undo_is_refused() {
+        for decimation in [2.5, 3.7] {
+            let config = TagDetectorConfig {
+                decimation,
+                ..TagDetectorConfig::default()
+            };
+            assert!(matches!(
+                TagDetector::new(config),
+                Err(TagDetectorError::Decimation(_))
+            ));
+        }
     }
 
     #[test]
