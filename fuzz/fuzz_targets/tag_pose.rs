@@ -1,0 +1,48 @@
+//! Tag poses from any four corners (`solve_tag_pose`; the corners are 8 little-endian f64,
+//! NaN and infinity included, then a tag size and a distortion from the next bytes): a pose
+//! found is a rotation with the tag in front of the camera and a finite reprojection error.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use robot_core::camera::CameraIntrinsics;
+use robot_core::perception::tag_pose::solve_tag_pose;
+
+fuzz_target!(|data: &[u8]| {
+    let mut numbers = data
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")));
+    let mut corners = [[0.0; 2]; 4];
+    for corner in &mut corners {
+        for v in corner.iter_mut() {
+            let Some(n) = numbers.next() else {
+                return;
+            };
+            *v = n;
+        }
+    }
+    let size_m = numbers.next().unwrap_or(0.08);
+    let k1 = numbers.next();
+    let camera = CameraIntrinsics {
+        width: 640,
+        height: 480,
+        fx: 505.0,
+        fy: 503.0,
+        cx: 318.0,
+        cy: 242.0,
+        distortion: k1.map(|k1| [k1, -0.42, 0.001, -0.002, 0.25]),
+    };
+    let Ok(pose) = solve_tag_pose(&corners, &camera, size_m) else {
+        return;
+    };
+    let r = pose.rotation.matrix();
+    let rtr = r.transpose() * r;
+    for i in 0..3 {
+        for j in 0..3 {
+            let identity = if i == j { 1.0 } else { 0.0 };
+            assert!((rtr[(i, j)] - identity).abs() < 1e-6, "{pose:?}");
+        }
+    }
+    assert!(pose.translation_m.iter().all(|t| t.is_finite()), "{pose:?}");
+    assert!(pose.translation_m.z > 0.0, "{pose:?}");
+    assert!(pose.reprojection_px.is_finite() && pose.reprojection_px >= 0.0, "{pose:?}");
+});
