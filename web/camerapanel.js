@@ -123,12 +123,22 @@ export function setupCamera(app) {
     const confirmed = l.landmarks.filter((m) => m.confirmed).length;
     setText(summary, `${confirmed} confirmed, ${l.landmarks.length - confirmed} tentative, from ${l.frames} frames`);
     const ordered = [...l.landmarks].sort((a, b) => Number(b.confirmed) - Number(a.confirmed) || a.id - b.id);
-    list.replaceChildren(...ordered.map((m) => {
-      const swatch = el('span', { class: `swatch ${m.kind}` });
+    // The rows are kept and updated in place (the landmarks come with every frame): text in
+    // them stays selectable.
+    if (list.children.length !== ordered.length) {
+      list.replaceChildren(...ordered.map(() => el('li', {}, [el('span', {}), el('span', {})])));
+    }
+    ordered.forEach((m, i) => {
+      const li = /** @type {HTMLElement} */ (list.children[i]);
+      const [swatch, text] = /** @type {HTMLElement[]} */ ([...li.children]);
+      li.dataset.confirmed = String(m.confirmed);
+      li.dataset.kind = m.kind;
+      li.dataset.id = String(m.id);
+      swatch.className = `swatch ${m.kind}`;
       swatch.style.background = m.kind === 'crate' && !m.colour ? CRATE_FILL : coneColour(m.colour);
-      if (!m.confirmed) swatch.style.opacity = String(TENTATIVE_ALPHA + 0.2);
-      return el('li', { 'data-confirmed': String(m.confirmed), 'data-kind': m.kind, 'data-id': m.id }, [swatch, describeLandmark(m)]);
-    }));
+      swatch.style.opacity = m.confirmed ? '' : String(TENTATIVE_ALPHA + 0.2);
+      setText(text, describeLandmark(m));
+    });
     const text = l.report.join('\n');
     if (report.textContent !== text) report.textContent = text;
     report.dataset.lines = String(l.report.length);
