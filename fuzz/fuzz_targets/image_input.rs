@@ -33,7 +33,9 @@ fuzz_target!(|data: &[u8]| {
     }
     let grey = to_grey(&image);
     assert_eq!(grey.dimensions(), (width, height));
-    let found = DETECTOR.with(|d| d.borrow_mut().detect(&grey)).expect("a frame in range");
+    let found = DETECTOR
+        .with(|d| d.borrow_mut().detect(&grey))
+        .expect("a frame in range");
     let camera = CameraIntrinsics {
         width,
         height,
@@ -55,6 +57,9 @@ fuzz_target!(|data: &[u8]| {
                 assert!((rtr[(i, j)] - identity).abs() < 1e-6, "{pose:?}");
             }
         }
-        assert!(pose.translation_m.z > 0.0 && pose.reprojection_px.is_finite(), "{pose:?}");
+        assert!(
+            pose.translation_m.z > 0.0 && pose.reprojection_px.is_finite(),
+            "{pose:?}"
+        );
     }
 });

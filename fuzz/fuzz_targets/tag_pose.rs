@@ -44,5 +44,8 @@ fuzz_target!(|data: &[u8]| {
     }
     assert!(pose.translation_m.iter().all(|t| t.is_finite()), "{pose:?}");
     assert!(pose.translation_m.z > 0.0, "{pose:?}");
-    assert!(pose.reprojection_px.is_finite() && pose.reprojection_px >= 0.0, "{pose:?}");
+    assert!(
+        pose.reprojection_px.is_finite() && pose.reprojection_px >= 0.0,
+        "{pose:?}"
+    );
 });

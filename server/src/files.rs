@@ -1,8 +1,8 @@
 //! Reading and writing the project's files, with errors that name the file.
 
 use anyhow::Context;
-use robot_core::grid::OccupancyGrid;
 use robot_core::camera::CameraIntrinsics;
+use robot_core::grid::OccupancyGrid;
 use robot_core::sim::WorldFile;
 use std::fs::{File, OpenOptions};
 use std::io::{self, Write};
@@ -173,7 +173,10 @@ pub fn read_map(path: &Path) -> anyhow::Result<OccupancyGrid> {
 const BUILT_IN_WORLDS: [(&str, &str); 3] = [
     ("maze", include_str!("../../static/worlds/maze.world")),
     ("convex", include_str!("../../static/worlds/convex.world")),
-    ("warehouse", include_str!("../../static/worlds/warehouse.world")),
+    (
+        "warehouse",
+        include_str!("../../static/worlds/warehouse.world"),
+    ),
 ];
 
 /// A simulator world: a built-in name (`maze`, `convex`, `warehouse`) or a `.world` file.
@@ -192,7 +195,8 @@ pub fn read_world(spec: &str) -> anyhow::Result<WorldFile> {
 /// A camera file: TOML with `width`, `height`, `fx`, `fy`, `cx`, `cy` (px) and optionally
 /// `distortion = [k1, k2, p1, p2, k3]`; every value within its range.
 pub fn read_camera(path: &Path) -> anyhow::Result<CameraIntrinsics> {
-    parse_camera(&read_text(path)?).with_context(|| format!("{}: invalid camera file", path.display()))
+    parse_camera(&read_text(path)?)
+        .with_context(|| format!("{}: invalid camera file", path.display()))
 }
 
 /// A camera file's text (public for the fuzz targets).

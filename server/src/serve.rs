@@ -8,8 +8,8 @@ use crate::config::RobotConfig;
 use crate::files::{read_camera, read_world};
 use crate::hw::camera::V4l2Camera;
 use crate::runtime::camera::{Camera, RobotClock, SimCamera};
-use crate::runtime::perception::{no_camera, PerceptionWorker};
 use crate::runtime::link::Link;
+use crate::runtime::perception::{no_camera, PerceptionWorker};
 use crate::runtime::serial_link::SerialLink;
 use crate::runtime::sim_link::SimLink;
 use crate::runtime::Runtime;
@@ -149,7 +149,12 @@ async fn serve(args: ServeArgs) -> Result<bool> {
             let view = CameraView::new(world, intrinsics, config.camera.mount, config.camera.sim)
                 .context("the simulated camera")?;
             let rate_hz = config.camera.sim.rate_hz;
-            Some(Box::new(SimCamera::new(view, rate_hz, args.seed, pose.clone())))
+            Some(Box::new(SimCamera::new(
+                view,
+                rate_hz,
+                args.seed,
+                pose.clone(),
+            )))
         }
         (device, _) => Some(Box::new(V4l2Camera::open(
             std::path::Path::new(device),

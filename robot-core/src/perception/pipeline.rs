@@ -3,9 +3,7 @@
 //! pose at the frame's time, and the landmark map updated with what is sure enough to count.
 
 use super::cones::{cone_centre, ConeDetection, ConeDetector, ConeDetectorConfig};
-use super::landmarks::{
-    sighting_covariance, LandmarkConfig, LandmarkError, LandmarkMap, Sighting,
-};
+use super::landmarks::{sighting_covariance, LandmarkConfig, LandmarkError, LandmarkMap, Sighting};
 use super::tag_pose::{crate_centre, estimate_pose, TagPose};
 use super::tags::{TagDetection, TagDetector, TagDetectorConfig, TagDetectorError};
 use super::ConeColour;
@@ -160,7 +158,13 @@ impl Perception {
     /// Finds what is on `image`, taken at `time_s` from `robot` (the map pose then), and gives
     /// the sure sightings to the landmark map. A frame of another size than the camera's is
     /// not looked at (its intrinsics would be wrong).
-    pub fn process(&mut self, frame: u64, time_s: f64, image: &RgbImage, robot: Pose2) -> FrameResult {
+    pub fn process(
+        &mut self,
+        frame: u64,
+        time_s: f64,
+        image: &RgbImage,
+        robot: Pose2,
+    ) -> FrameResult {
         if image.dimensions() != (self.intrinsics.width, self.intrinsics.height) {
             return FrameResult::default();
         }
@@ -177,9 +181,8 @@ impl Perception {
                     && detection.decision_margin >= self.config.min_decision_margin
                     && detection.hamming == 0
             });
-            let centre = placed.map(|p| {
-                crate_centre(p, self.config.crate_size_m, &camera_to_robot, robot)
-            });
+            let centre =
+                placed.map(|p| crate_centre(p, self.config.crate_size_m, &camera_to_robot, robot));
             if let (Some(centre), Some(p)) = (centre, placed) {
                 let in_robot = camera_to_robot * Point3::from(p.translation_m);
                 let range_m = in_robot.coords.xy().norm();
@@ -209,9 +212,10 @@ impl Perception {
             let position = match on_tag {
                 Some(id) => {
                     // The crate's sighting carries the colour.
-                    if let Some(Sighting::Crate { cone: c, .. }) = sightings.iter_mut().find(
-                        |s| matches!(s, Sighting::Crate { tag_id, .. } if *tag_id == id),
-                    ) {
+                    if let Some(Sighting::Crate { cone: c, .. }) = sightings
+                        .iter_mut()
+                        .find(|s| matches!(s, Sighting::Crate { tag_id, .. } if *tag_id == id))
+                    {
                         *c = Some(cone.colour);
                     }
                     None
@@ -225,7 +229,8 @@ impl Perception {
                     self.config.cone_base_radius_m,
                 ),
             };
-            let near = position.filter(|p| p.distance_to(robot.position()) <= self.config.max_range_m);
+            let near =
+                position.filter(|p| p.distance_to(robot.position()) <= self.config.max_range_m);
             if let Some(p) = near {
                 let range_m = p.distance_to(robot.position());
                 let bearing_rad = (p.y - robot.y).atan2(p.x - robot.x) - robot.theta;
@@ -276,7 +281,6 @@ impl Perception {
     }
 }
 
-/// The default camera and crates seen by the default mount, for tests.
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -84,7 +84,7 @@ pub enum TagPoseError {
 }
 
 /// The pose of the tag whose black square, `tag_size_m` across, has its corners at
-/// `corners_px` (the library's order) in an image from `camera`.
+/// `corners_px` (the library's order, OpenCV's pixel convention) in an image from `camera`.
 pub fn solve_tag_pose(
     corners_px: &[[f64; 2]; 4],
     camera: &CameraIntrinsics,
@@ -130,7 +130,7 @@ pub fn estimate_pose(
     camera: &CameraIntrinsics,
     tag_size_m: f64,
 ) -> Option<TagPose> {
-    solve_tag_pose(&detection.corners_px, camera, tag_size_m).ok()
+    solve_tag_pose(&detection.corners_centred_px(), camera, tag_size_m).ok()
 }
 
 /// The centre of the crate — a cube `crate_size_m` across with the tag centred on a face — in

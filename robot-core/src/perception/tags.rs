@@ -81,6 +81,20 @@ pub struct TagDetection {
     pub corners_px: [[f64; 2]; 4],
 }
 
+impl TagDetection {
+    /// The corners in OpenCV's pixel convention, the camera model's: a pixel's centre at whole
+    /// numbers. The library puts the image's corner at (0, 0), so its pixel centres are at
+    /// +0.5 (measured on renders: its corners sit half a pixel right of and below the true
+    /// projections).
+    pub fn corners_centred_px(&self) -> [[f64; 2]; 4] {
+        self.corners_px
+            .map(|[x, y]| [x - LIBRARY_PIXEL_OFFSET, y - LIBRARY_PIXEL_OFFSET])
+    }
+}
+
+/// Where the library puts a pixel's centre, px from its corner.
+pub const LIBRARY_PIXEL_OFFSET: f64 = 0.5;
+
 /// Why detection could not run.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum TagDetectorError {

@@ -1133,10 +1133,7 @@ mod tests {
                 let face = if detection.id == 7 { 0 } else { 1 };
                 let truth = projected_corners(&view, &world.crates[0], face);
                 assert_eq!(truth.len(), 4);
-                for [x, y] in detection.corners_px {
-                    // The AprilTag library puts pixel centres at +0.5 (its bilinear sampling
-                    // reads pixel i at i + 0.5); the camera model, like OpenCV, at +0.
-                    let (x, y) = (x - 0.5, y - 0.5);
+                for [x, y] in detection.corners_centred_px() {
                     let error = truth
                         .iter()
                         .map(|p| (p.x - x).hypot(p.y - y))

@@ -4,7 +4,7 @@
 //! An image that cannot be read, decoded or matched to the camera is named on stderr and left
 //! out; the others are still reported, and the exit status is then 1.
 
-use crate::files::read_text;
+use crate::files::read_camera;
 use anyhow::{bail, ensure, Context, Result};
 use mbot_firmware::bounds::check;
 use robot_core::camera::CameraIntrinsics;
@@ -75,19 +75,11 @@ struct DetectionReport {
     pose: Option<Option<TagPose>>,
 }
 
-/// Reads a camera file: the intrinsics, each within its range.
-pub fn parse_camera_file(text: &str) -> Result<CameraIntrinsics> {
-    let camera: CameraIntrinsics = toml::from_str(text)?;
-    camera.validate()?;
-    Ok(camera)
-}
-
 /// Detects and prints; `Ok(false)` when an image could not be reported.
 pub fn run(cli: DetectTagsCli) -> Result<bool> {
     let camera = match (&cli.camera, cli.tag_size_m) {
         (Some(path), Some(size_m)) => {
-            let camera = parse_camera_file(&read_text(path)?)
-                .with_context(|| format!("{}: invalid camera file", path.display()))?;
+            let camera = read_camera(path)?;
             check("tag_size_m", size_m, 0.001, 10.0)?;
             Some((camera, size_m))
         }
@@ -217,34 +209,31 @@ mod tests {
 
     #[test]
     fn a_camera_file_reads_with_its_distortion() {
-        let camera = parse_camera_file(PI_CAMERA).expect("a camera");
+        let camera = parse_camera(PI_CAMERA).expect("a camera");
         assert_eq!((camera.width, camera.fx), (640, 505.0));
         assert_eq!(camera.distortion, Some([0.16, -0.42, 0.001, -0.002, 0.25]));
         let plain = PI_CAMERA.lines().take(6).collect::<Vec<_>>().join("\n");
-        assert_eq!(
-            parse_camera_file(&plain).expect("a camera").distortion,
-            None
-        );
+        assert_eq!(parse_camera(&plain).expect("a camera").distortion, None);
     }
 
     #[test]
     fn a_camera_file_out_of_range_or_unknown_is_refused_naming_the_field() {
         let zero_fx = PI_CAMERA.replace("fx = 505.0", "fx = 0.0");
-        let e = parse_camera_file(&zero_fx).expect_err("fx = 0");
+        let e = parse_camera(&zero_fx).expect_err("fx = 0");
         assert!(
             format!("{e:#}").contains("fx = 0 is outside its range"),
             "{e:#}"
         );
         let typo = PI_CAMERA.replace("fy =", "fyy =");
-        let e = parse_camera_file(&typo).expect_err("unknown field");
+        let e = parse_camera(&typo).expect_err("unknown field");
         assert!(format!("{e:#}").contains("fyy"), "{e:#}");
         let short = PI_CAMERA.replace("0.25]", "]");
-        assert!(parse_camera_file(&short).is_err());
+        assert!(parse_camera(&short).is_err());
     }
 
     #[test]
     fn a_pose_prints_with_its_rotation_row_by_row() {
-        let camera = parse_camera_file(PI_CAMERA).expect("a camera");
+        let camera = parse_camera(PI_CAMERA).expect("a camera");
         // A tag turned away on its right and tilted: its rotation is not symmetric.
         let corners = [
             [300.0, 262.0],

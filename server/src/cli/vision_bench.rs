@@ -12,9 +12,9 @@
 use crate::config::RobotConfig;
 use crate::files::read_world;
 use crate::runtime::camera::SimCamera;
+use crate::runtime::navigation::Goal;
 use crate::runtime::perception::PerceptionWorker;
 use crate::runtime::sim_link::SimLink;
-use crate::runtime::navigation::Goal;
 use crate::runtime::state::NavStatus;
 use crate::runtime::{Request, Runtime};
 use anyhow::{ensure, Context, Result};
@@ -26,8 +26,8 @@ use robot_core::exploration::ExplorationState;
 use robot_core::geometry::{Point2, Pose2};
 use robot_core::perception::landmarks::{Landmark, LandmarkKind};
 use robot_core::perception::pipeline::Perception;
-use robot_core::perception::ConeColour;
 use robot_core::perception::tags::{TagDetector, TagDetectorConfig};
+use robot_core::perception::ConeColour;
 use robot_core::sim::camera_view::{CameraView, CameraViewConfig};
 use robot_core::sim::{CrateSpec, WorldFile};
 use serde::Serialize;
@@ -120,8 +120,14 @@ struct Report {
 /// Runs the benchmark; true when the targets hold (median ≤ 1 cm, max ≤ 3 cm within 1.5 m, no
 /// false report).
 pub fn run(cli: VisionBenchCli) -> Result<bool> {
-    ensure!(cli.views > 0 && cli.views <= 100_000, "--views must be 1…100000");
-    ensure!(cli.frames > 0 && cli.frames <= 10_000, "--frames must be 1…10000");
+    ensure!(
+        cli.views > 0 && cli.views <= 100_000,
+        "--views must be 1…100000"
+    );
+    ensure!(
+        cli.frames > 0 && cli.frames <= 10_000,
+        "--frames must be 1…10000"
+    );
     ensure!(cli.runs <= 100, "--runs must be at most 100");
     ensure!(
         cli.speed.is_finite() && (0.1..=20.0).contains(&cli.speed),
@@ -285,7 +291,11 @@ fn accuracy(
     let stats = |e: &[f64]| -> (f64, f64, f64) {
         let mut e = e.to_vec();
         e.sort_by(f64::total_cmp);
-        let q = |p: f64| e.get(((e.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(f64::NAN);
+        let q = |p: f64| {
+            e.get(((e.len() as f64 - 1.0) * p).round() as usize)
+                .copied()
+                .unwrap_or(f64::NAN)
+        };
         (q(0.5), q(0.95), e.last().copied().unwrap_or(f64::NAN))
     };
     let all: Vec<f64> = errors.iter().map(|e| e.1).collect();
@@ -335,8 +345,13 @@ fn tour(world: &WorldFile, crate_size_m: f64) -> Vec<Goal> {
         theta: Some(direction + std::f64::consts::PI),
     };
     let faces = world.crates.iter().flat_map(|c| {
-        [0.0, std::f64::consts::FRAC_PI_2]
-            .map(|side| facing(c.centre, c.heading_rad + side, crate_size_m / 2.0 + standoff))
+        [0.0, std::f64::consts::FRAC_PI_2].map(|side| {
+            facing(
+                c.centre,
+                c.heading_rad + side,
+                crate_size_m / 2.0 + standoff,
+            )
+        })
     });
     let cones = world.cones.iter().map(|c| {
         let towards_start = (world.start.y - c.position.y).atan2(world.start.x - c.position.x);
@@ -356,13 +371,23 @@ fn exploration(config: &RobotConfig, seed: u64, speed: f64, run_time_s: f64) -> 
     config.firmware.calibration = config.sim.calibrated_firmware().calibration;
     let intrinsics = CameraIntrinsics::default();
     let view = CameraView::new(&world, intrinsics, config.camera.mount, config.camera.sim)?;
-    let link = SimLink::start(world.clone(), config.sim.clone(), config.firmware.clone(), speed);
+    let link = SimLink::start(
+        world.clone(),
+        config.sim.clone(),
+        config.firmware.clone(),
+        speed,
+    );
     let runtime = Runtime::start(Box::new(link), config.runtime.clone(), &config.firmware)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
     let (status, landmarks) = rt.block_on(async {
-        let camera = SimCamera::new(view, config.camera.sim.rate_hz, seed, runtime.streams.pose.clone());
+        let camera = SimCamera::new(
+            view,
+            config.camera.sim.rate_hz,
+            seed,
+            runtime.streams.pose.clone(),
+        );
         let (_worker, streams) = PerceptionWorker::start(
             Box::new(camera),
             config.perception.clone(),
@@ -378,7 +403,8 @@ fn exploration(config: &RobotConfig, seed: u64, speed: f64, run_time_s: f64) -> 
         loop {
             tokio::time::sleep(Duration::from_millis(200)).await;
             let s = runtime.streams.status.borrow().clone();
-            if s.exploration.state.is_some_and(ExplorationState::is_final) || s.time_s > run_time_s {
+            if s.exploration.state.is_some_and(ExplorationState::is_final) || s.time_s > run_time_s
+            {
                 break;
             }
         }
@@ -456,14 +482,28 @@ fn judge(world: &WorldFile, confirmed: &[&Landmark]) -> Judgement {
                 .iter()
                 .enumerate()
                 .filter(|(i, c)| !used[*i] && c.centre.distance_to(l.mean) <= MATCH_M)
-                .min_by(|a, b| a.1.centre.distance_to(l.mean).total_cmp(&b.1.centre.distance_to(l.mean)))
-                .map(|(i, c)| (i, crate_matches(c, ids, *colour), Some(c.centre.distance_to(l.mean)))),
+                .min_by(|a, b| {
+                    a.1.centre
+                        .distance_to(l.mean)
+                        .total_cmp(&b.1.centre.distance_to(l.mean))
+                })
+                .map(|(i, c)| {
+                    (
+                        i,
+                        crate_matches(c, ids, *colour),
+                        Some(c.centre.distance_to(l.mean)),
+                    )
+                }),
             LandmarkKind::Cone { colour } => world
                 .cones
                 .iter()
                 .enumerate()
                 .filter(|(i, c)| !used[crates + i] && c.position.distance_to(l.mean) <= MATCH_M)
-                .min_by(|a, b| a.1.position.distance_to(l.mean).total_cmp(&b.1.position.distance_to(l.mean)))
+                .min_by(|a, b| {
+                    a.1.position
+                        .distance_to(l.mean)
+                        .total_cmp(&b.1.position.distance_to(l.mean))
+                })
                 .map(|(i, c)| (crates + i, c.colour == *colour, None)),
         };
         match nearest {

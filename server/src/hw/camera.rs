@@ -49,7 +49,11 @@ impl V4l2Camera {
         let format = FORMATS
             .into_iter()
             .find(|f| offered.contains(f))
-            .ok_or_else(|| fail(format!("offers {offered:?}; botlab reads MJPG, YUYV or RGB3")))?;
+            .ok_or_else(|| {
+                fail(format!(
+                    "offers {offered:?}; botlab reads MJPG, YUYV or RGB3"
+                ))
+            })?;
         let (width, height) = (intrinsics.width, intrinsics.height);
         let capture = device
             .video_capture(PixFormat::new(width, height, format))
@@ -66,10 +70,7 @@ impl V4l2Camera {
         let stream = capture
             .into_stream()
             .map_err(|e| fail(format!("cannot start streaming: {e}")))?;
-        tracing::info!(
-            "camera {}: {width} × {height} {format:?}",
-            path.display()
-        );
+        tracing::info!("camera {}: {width} × {height} {format:?}", path.display());
         Ok(V4l2Camera {
             path: path.to_path_buf(),
             stream,
@@ -147,7 +148,12 @@ pub enum FrameError {
 }
 
 /// One frame's bytes as RGB.
-fn decode(format: PixelFormat, width: u32, height: u32, bytes: &[u8]) -> Result<RgbImage, FrameError> {
+fn decode(
+    format: PixelFormat,
+    width: u32,
+    height: u32,
+    bytes: &[u8],
+) -> Result<RgbImage, FrameError> {
     if format == PixelFormat::MJPG {
         let image = robot_core::perception::image_input::load_image(bytes)
             .map_err(|e| FrameError::Jpeg(e.to_string()))?
@@ -167,7 +173,13 @@ fn decode(format: PixelFormat, width: u32, height: u32, bytes: &[u8]) -> Result<
     rgb(width, height, bytes)
 }
 
-fn needed(format: &'static str, width: u32, height: u32, per_px: usize, got: usize) -> Result<usize, FrameError> {
+fn needed(
+    format: &'static str,
+    width: u32,
+    height: u32,
+    per_px: usize,
+    got: usize,
+) -> Result<usize, FrameError> {
     let needed = width as usize * height as usize * per_px;
     if got < needed {
         return Err(FrameError::Short {
@@ -249,7 +261,16 @@ mod tests {
     #[test]
     fn a_short_frame_is_an_error_not_a_panic() {
         let err = yuyv_to_rgb(640, 480, &[0; 1000]).expect_err("short");
-        assert!(matches!(err, FrameError::Short { needed: 614_400, .. }), "{err}");
+        assert!(
+            matches!(
+                err,
+                FrameError::Short {
+                    needed: 614_400,
+                    ..
+                }
+            ),
+            "{err}"
+        );
         assert!(rgb(4, 4, &[0; 47]).is_err());
         assert!(decode(PixelFormat::MJPG, 4, 4, b"not a jpeg").is_err());
     }
@@ -266,10 +287,17 @@ mod tests {
             cy: 240.0,
             distortion: None,
         };
-        let err = V4l2Camera::open(Path::new("/dev/video-none"), intrinsics, RobotClock::new(rx))
-            .err()
-            .expect("no such device");
+        let err = V4l2Camera::open(
+            Path::new("/dev/video-none"),
+            intrinsics,
+            RobotClock::new(rx),
+        )
+        .err()
+        .expect("no such device");
         let text = err.to_string();
-        assert!(text.contains("/dev/video-none") && text.contains("cannot open"), "{text}");
+        assert!(
+            text.contains("/dev/video-none") && text.contains("cannot open"),
+            "{text}"
+        );
     }
 }

@@ -6,11 +6,13 @@
 use super::camera::{Camera, CameraError};
 use super::state::PoseUpdate;
 use image::codecs::jpeg::JpegEncoder;
-use robot_core::geometry::Pose2;
-use robot_core::scan::StampedPose;
-use robot_core::perception::landmarks::Landmark;
 use robot_core::camera::CameraMount;
-use robot_core::perception::pipeline::{FrameResult, Perception, PerceptionConfig, PerceptionError};
+use robot_core::geometry::Pose2;
+use robot_core::perception::landmarks::Landmark;
+use robot_core::perception::pipeline::{
+    FrameResult, Perception, PerceptionConfig, PerceptionError,
+};
+use robot_core::scan::StampedPose;
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -157,7 +159,8 @@ impl PerceptionWorker {
                         continue;
                     };
                     let started = Instant::now();
-                    let found = perception.process(seq, frame.time_us as f64 * 1e-6, &frame.image, robot);
+                    let found =
+                        perception.process(seq, frame.time_us as f64 * 1e-6, &frame.image, robot);
                     let process_ms = started.elapsed().as_secs_f64() * 1e3;
                     seq += 1;
                     let landmarks = perception.landmarks();

@@ -72,8 +72,8 @@ fn drive_by(seed: u64) -> Frames {
                 target.x + distance * side.cos(),
                 target.y + distance * side.sin(),
             );
-            let heading = (target.y - robot.y).atan2(target.x - robot.x)
-                + 0.15 * (step as f64 * 0.5).sin();
+            let heading =
+                (target.y - robot.y).atan2(target.x - robot.x) + 0.15 * (step as f64 * 0.5).sin();
             let pose = Pose2::new(robot.x, robot.y, heading);
             let mut seen = Vec::new();
             let look = |rng: &mut StdRng, at: Point2| {
@@ -86,8 +86,7 @@ fn drive_by(seed: u64) -> Frames {
                 let covariance = sighting_covariance(range, bearing, pose, &noise).ok()?;
                 let along = noise.floor_std_m + noise.range_std_per_m2 * range * range;
                 let across = noise.floor_std_m + noise.bearing_std_rad * range;
-                let (a, b): (f64, f64) =
-                    (rng.sample(StandardNormal), rng.sample(StandardNormal));
+                let (a, b): (f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal));
                 let (u, v) = (dx / range, dy / range);
                 let error = (
                     a * along * u - b * across * v,
@@ -108,8 +107,7 @@ fn drive_by(seed: u64) -> Frames {
                             _ => ConeColour::Red,
                         };
                         let roll: f64 = rng.random();
-                        let cone =
-                            (roll < 0.9).then_some(if roll < 0.85 { c.cone } else { other });
+                        let cone = (roll < 0.9).then_some(if roll < 0.85 { c.cone } else { other });
                         seen.push(Sighting::Crate {
                             tag_id,
                             centre,
@@ -575,13 +573,11 @@ fn outliers_of_a_confirmed_crate_are_counted_not_fused() {
 fn a_sightings_covariance_grows_with_range_along_the_line_of_sight() {
     let noise = SightingNoiseConfig::default();
     let facing_y = Pose2::new(3.0, -1.0, FRAC_PI_2);
-    let at =
-        |range, bearing| sighting_covariance(range, bearing, facing_y, &noise).expect("valid");
+    let at = |range, bearing| sighting_covariance(range, bearing, facing_y, &noise).expect("valid");
     let (near, far) = (at(0.5, 0.0), at(2.0, 0.0));
     // Along y: 0.5 cm + 1 cm × 2²; across: 0.5 cm + 1 cm × 2.
     assert!(
-        (far[(1, 1)].sqrt() - 0.045).abs() < 1e-12
-            && (far[(0, 0)].sqrt() - 0.025).abs() < 1e-12
+        (far[(1, 1)].sqrt() - 0.045).abs() < 1e-12 && (far[(0, 0)].sqrt() - 0.025).abs() < 1e-12
     );
     assert!(far[(0, 1)].abs() < 1e-15 && near[(1, 1)] < far[(1, 1)]);
     let sideways = at(2.0, -FRAC_PI_2);
