@@ -213,9 +213,16 @@ impl ConeDetector {
     /// Each pixel's colour class: 0 for none, else 1 + the colour's index in [`TESTED`].
     fn classify(&self, image: &RgbImage) -> Vec<u8> {
         let ranges = self.config.ranges();
+        // Most pixels are grey: below every range's chroma, no hue is worth computing.
+        let least = ranges.iter().map(|r| r.chroma_min).fold(1.0, f64::min);
+        let grey_below = (least * 255.0).floor() as u8;
         image
             .pixels()
             .map(|p| {
+                let [r, g, b] = p.0;
+                if r.max(g).max(b) - r.min(g).min(b) < grey_below {
+                    return 0;
+                }
                 let (hue, saturation, chroma) = hsv(p.0);
                 ranges
                     .iter()

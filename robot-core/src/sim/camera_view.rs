@@ -28,6 +28,7 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::sync::{Mutex, PoisonError};
 use thiserror::Error;
 
 use super::world::{ConeSpec, CrateSpec, Segment, World, WorldFile};
@@ -96,6 +97,10 @@ impl CameraViewConfig {
 /// The most wall faces the camera draws: every ray is tested against each one in view.
 pub const MAX_WALL_FACES: usize = 4096;
 
+/// Walls are culled in pieces about this long, m, at most this many a wall.
+const WALL_PIECE_M: f64 = 0.5;
+const MAX_WALL_PIECES: f64 = 16.0;
+
 /// Why a camera view could not be made.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum CameraViewError {
@@ -132,6 +137,8 @@ const FLOOR_GRAIN_M: [f64; 2] = [0.02, 0.16];
 const FLOOR_TEXTURE: f64 = 0.05;
 const FLOOR_TEXEL_M: f64 = 0.01;
 const FLOOR_TEXELS: usize = 512;
+/// The floor's coordinates are shifted by this many periods (5 km) to be positive.
+const FLOOR_SHIFT_PERIODS: usize = 1024;
 
 /// Noise streams of consecutive rows start this far apart (the golden ratio in 64 bits).
 const ROW_SEED_STEP: u64 = 0x9e37_79b9_7f4a_7c15;
@@ -209,11 +216,12 @@ enum Hit {
     Shape(usize),
 }
 
-/// A tile's rays lie within `half_angle_rad` of `axis` (camera frame).
+/// A tile's rays lie within an angle of `axis` (camera frame), kept as its cosine and sine.
 #[derive(Debug, Clone, Copy)]
 struct TileCone {
     axis: Vector3<f64>,
-    half_angle_rad: f64,
+    cos_half: f64,
+    sin_half: f64,
 }
 
 /// What one frame needs: the camera's pose and which solids each tile can see.
@@ -232,13 +240,16 @@ pub struct CameraView {
     intrinsics: CameraIntrinsics,
     mount: CameraMount,
     shapes: Vec<Shape>,
+    /// The solid each shape is part of (a wall is drawn in pieces), for the pixels' keys.
+    solids: Vec<u32>,
     /// Each shape's bounding sphere in the map frame: centre and radius.
     bounds: Vec<(Point3<f64>, f64)>,
     width: usize,
     height: usize,
     /// The ray of every pixel centre, camera frame, with a ring of one pixel around the image
     /// so that sub-pixel rays interpolate without special cases: `(width + 2) × (height + 2)`.
-    rays: Vec<Vector3<f64>>,
+    /// Single precision (3·10⁻⁵ px) halves what a frame reads.
+    rays: Vec<[f32; 3]>,
     tiles_x: usize,
     tiles: Vec<TileCone>,
     vignette: Vec<f32>,
@@ -247,6 +258,16 @@ pub struct CameraView {
     /// The floor's texture, `FLOOR_TEXELS` square, relative to its albedo.
     floor: Vec<f32>,
     pool: Option<rayon::ThreadPool>,
+    /// The last frame's buffers, kept so that a frame does not fault in fresh memory.
+    scratch: Mutex<Scratch>,
+}
+
+/// A frame's working buffers.
+#[derive(Debug, Default)]
+struct Scratch {
+    samples: Vec<Sample>,
+    rgb: Vec<f32>,
+    spare: Vec<f32>,
 }
 
 impl CameraView {
@@ -261,7 +282,7 @@ impl CameraView {
         config.validate()?;
         intrinsics.validate().map_err(|e| e.within("intrinsics"))?;
         mount.validate().map_err(|e| e.within("mount"))?;
-        let shapes = scene(world)?;
+        let (shapes, solids) = scene(world)?;
         let bounds = shapes
             .iter()
             .map(|s| s.bounding_sphere(config.wall_height_m))
@@ -271,7 +292,7 @@ impl CameraView {
         for v in -1..=height as i64 {
             for u in -1..=width as i64 {
                 let ray = intrinsics.ray(&Pixel::new(u as f64, v as f64));
-                rays.push(ray.into_inner());
+                rays.push([ray.x as f32, ray.y as f32, ray.z as f32]);
             }
         }
         let r_max2 = [0.0, intrinsics.width as f64]
@@ -300,6 +321,7 @@ impl CameraView {
             intrinsics,
             mount,
             shapes,
+            solids,
             bounds,
             width,
             height,
@@ -310,6 +332,7 @@ impl CameraView {
             light: Vector3::from(LIGHT_FROM).normalize(),
             floor: floor_texture(),
             pool,
+            scratch: Mutex::default(),
         };
         view.tiles = view.tile_cones();
         Ok(view)
@@ -352,27 +375,40 @@ impl CameraView {
         turn_rate_radps: f64,
         rng: &mut impl Rng,
     ) -> RgbImage {
+        // The buffers of the last frame, whatever a panic in it left: each pass overwrites
+        // all of its output.
+        let mut scratch = self.scratch.lock().unwrap_or_else(PoisonError::into_inner);
+        let Scratch {
+            samples,
+            rgb,
+            spare,
+        } = &mut *scratch;
+        samples.resize(self.width * self.height, Sample::default());
+        rgb.resize(3 * self.width * self.height, 0.0);
+        spare.resize(3 * self.width * self.height, 0.0);
         let frame = self.frame(robot_pose);
-        let samples = self.first_samples(&frame);
+        self.first_samples(&frame, samples);
         let jitter = self.config.exposure_jitter * rng.sample::<f64, _>(StandardNormal);
         let gain = self.config.exposure * (1.0 + jitter).max(0.0);
-        let exposed = self.refined(&frame, &samples, (255.0 * gain) as f32);
+        self.refined(&frame, samples, (255.0 * gain) as f32, rgb);
         let lens = gaussian_kernel(self.config.blur_sigma_px);
         let smear_px = (turn_rate_radps * self.config.exposure_time_s).abs() * self.intrinsics.fx;
         let across = convolve(&lens, &box_kernel(smear_px.min(self.width as f64)));
-        let blurred = self.blurred(exposed, &across, &lens);
+        self.blur_rows(rgb, &across, spare);
+        self.blur_columns(spare, &lens, rgb);
         let sigma = self.config.noise_sigma_levels as f32;
         let seed = rng.next_u64();
         let mut image = RgbImage::new(self.intrinsics.width, self.intrinsics.height);
         self.rows(&mut image, 3, |v, row| {
             // One stream a row: the same noise whether rows run on one thread or several.
             let mut noise = SmallRng::seed_from_u64(seed ^ (v as u64).wrapping_mul(ROW_SEED_STEP));
-            let line = &blurred[v * row.len()..(v + 1) * row.len()];
+            let line = &rgb[v * row.len()..(v + 1) * row.len()];
             for (pair, values) in row.chunks_mut(2).zip(line.chunks(2)) {
                 let bits = noise.next_u64();
                 for (k, (out, value)) in pair.iter_mut().zip(values).enumerate() {
                     let noisy = value + sigma * unit_noise(bits >> (32 * k));
-                    *out = noisy.round().clamp(0.0, 255.0) as u8;
+                    // Rounded (half up) by truncation: `round` is a library call here.
+                    *out = (noisy + 0.5).clamp(0.0, 255.0) as u8;
                 }
             }
         });
@@ -393,10 +429,16 @@ impl CameraView {
         offsets.push(0);
         for tile in &self.tiles {
             for (i, (centre, radius)) in spheres.iter().enumerate() {
+                // Seen when the angle to the centre is within the tile's half angle plus the
+                // sphere's: the cosines compared, as cos(a + b) expanded.
                 let distance = centre.coords.norm();
                 let seen = distance <= *radius || {
-                    let cos = (tile.axis.dot(&centre.coords) / distance).clamp(-1.0, 1.0);
-                    cos.acos() <= tile.half_angle_rad + (radius / distance).asin()
+                    let (sin_b, cos) =
+                        (radius / distance, tile.axis.dot(&centre.coords) / distance);
+                    let cos_b = (1.0 - sin_b * sin_b).sqrt();
+                    let cos_sum = tile.cos_half * cos_b - tile.sin_half * sin_b;
+                    // Past a half turn every direction is within reach.
+                    tile.cos_half * sin_b + tile.sin_half * cos_b < 0.0 || cos >= cos_sum
                 };
                 if seen {
                     visible.push(i as u32);
@@ -412,24 +454,23 @@ impl CameraView {
         }
     }
 
-    /// One ray through every pixel's centre.
-    fn first_samples(&self, frame: &Frame) -> Vec<Sample> {
-        let mut samples = vec![Sample::default(); self.width * self.height];
-        self.rows(&mut samples, 1, |v, row| {
+    /// One ray through every pixel's centre, into `samples`.
+    fn first_samples(&self, frame: &Frame, samples: &mut [Sample]) {
+        let stride = self.width + 2;
+        self.rows(samples, 1, |v, row| {
             for (u, sample) in row.iter_mut().enumerate() {
-                let ray = frame.rotation * self.rays[(v + 1) * (self.width + 2) + u + 1];
+                let ray = frame.rotation * self.ray((v + 1) * stride + u + 1);
                 *sample = self.trace(&frame.origin, &ray, self.visible(frame, u, v));
             }
         });
-        samples
     }
 
-    /// The exposed image, `gain` times the radiance and vignetted, RGB interleaved; pixels on
-    /// an edge (their neighbours hit another solid, face or tag cell) average 2 × 2 rays.
-    fn refined(&self, frame: &Frame, samples: &[Sample], gain: f32) -> Vec<f32> {
+    /// The exposed image into `exposed`, RGB interleaved: `gain` times the radiance,
+    /// vignetted; pixels on an edge (their neighbours hit another solid, face or tag cell)
+    /// average four rays.
+    fn refined(&self, frame: &Frame, samples: &[Sample], gain: f32, exposed: &mut [f32]) {
         let (w, h) = (self.width, self.height);
-        let mut exposed = vec![0.0f32; 3 * w * h];
-        self.rows(&mut exposed, 3, |v, row| {
+        self.rows(exposed, 3, |v, row| {
             for (u, out) in row.chunks_mut(3).enumerate() {
                 let i = v * w + u;
                 let key = samples[i].key;
@@ -457,52 +498,48 @@ impl CameraView {
                 }
             }
         });
-        exposed
     }
 
-    /// `image` (RGB interleaved) blurred by `across` along rows, then by `down` along columns;
-    /// the image's edge pixels extend beyond it.
-    fn blurred(&self, image: Vec<f32>, across: &[f32], down: &[f32]) -> Vec<f32> {
-        let (w, h) = (self.width, self.height);
-        let line_len = 3 * w;
-        let rows_done = if across.len() > 1 {
-            let r = across.len() / 2;
-            let mut out = vec![0.0f32; image.len()];
-            self.rows(&mut out, 3, |v, row| {
-                let line = &image[v * line_len..(v + 1) * line_len];
-                let mut padded = Vec::with_capacity(line_len + 6 * r);
-                for _ in 0..r {
-                    padded.extend_from_slice(&line[..3]);
+    /// `image` (RGB interleaved) blurred along rows by `kernel` into `out`; the image's edge
+    /// pixels extend beyond it.
+    fn blur_rows(&self, image: &[f32], kernel: &[f32], out: &mut [f32]) {
+        let line_len = 3 * self.width;
+        let r = kernel.len() / 2;
+        self.rows(out, 3, |v, row| {
+            let line = &image[v * line_len..(v + 1) * line_len];
+            let mut padded = Vec::with_capacity(line_len + 6 * r);
+            for _ in 0..r {
+                padded.extend_from_slice(&line[..3]);
+            }
+            padded.extend_from_slice(line);
+            for _ in 0..r {
+                padded.extend_from_slice(&line[line_len - 3..]);
+            }
+            row.fill(0.0);
+            for (k, weight) in kernel.iter().enumerate() {
+                for (o, p) in row.iter_mut().zip(&padded[3 * k..]) {
+                    *o += weight * p;
                 }
-                padded.extend_from_slice(line);
-                for _ in 0..r {
-                    padded.extend_from_slice(&line[line_len - 3..]);
-                }
-                for (k, weight) in across.iter().enumerate() {
-                    for (o, p) in row.iter_mut().zip(&padded[3 * k..]) {
-                        *o += weight * p;
-                    }
-                }
-            });
-            out
-        } else {
-            image
-        };
-        if down.len() <= 1 {
-            return rows_done;
-        }
-        let r = down.len() / 2;
-        let mut out = vec![0.0f32; rows_done.len()];
-        self.rows(&mut out, 3, |v, row| {
-            for (k, weight) in down.iter().enumerate() {
-                let y = (v + k).saturating_sub(r).min(h - 1);
-                let line = &rows_done[y * line_len..(y + 1) * line_len];
+            }
+        });
+    }
+
+    /// `image` (RGB interleaved) blurred along columns by `kernel` into `out`; the image's
+    /// edge pixels extend beyond it.
+    fn blur_columns(&self, image: &[f32], kernel: &[f32], out: &mut [f32]) {
+        let line_len = 3 * self.width;
+        let r = kernel.len() / 2;
+        let last = self.height - 1;
+        self.rows(out, 3, |v, row| {
+            row.fill(0.0);
+            for (k, weight) in kernel.iter().enumerate() {
+                let y = (v + k).saturating_sub(r).min(last);
+                let line = &image[y * line_len..(y + 1) * line_len];
                 for (o, p) in row.iter_mut().zip(line) {
                     *o += weight * p;
                 }
             }
         });
-        out
     }
 
     /// Runs `f(v, row)` over the image's rows of `channels` values a pixel, on the render
@@ -537,7 +574,7 @@ impl CameraView {
         let j = (gy.floor().max(0.0) as usize).min(self.height);
         let (fx, fy) = (gx - i as f64, gy - j as f64);
         let stride = self.width + 2;
-        let at = |i: usize, j: usize| self.rays[j * stride + i];
+        let at = |i: usize, j: usize| self.ray(j * stride + i);
         let top = at(i, j) * (1.0 - fx) + at(i + 1, j) * fx;
         let bottom = at(i, j + 1) * (1.0 - fx) + at(i + 1, j + 1) * fx;
         (top * (1.0 - fy) + bottom * fy).normalize()
@@ -556,28 +593,38 @@ impl CameraView {
                 let vs = ty * TILE_PX..=((ty + 1) * TILE_PX).min(self.height) + 1;
                 let rays = || {
                     vs.clone()
-                        .flat_map(|j| us.clone().map(move |i| self.rays[j * stride + i]))
+                        .flat_map(|j| us.clone().map(move |i| self.ray(j * stride + i)))
                 };
                 let axis = rays().sum::<Vector3<f64>>().normalize();
+                // A microradian more, for the rays' rounding to single precision.
                 let half_angle_rad = rays()
                     .map(|r| axis.dot(&r).clamp(-1.0, 1.0).acos())
-                    .fold(0.0, f64::max);
+                    .fold(0.0, f64::max)
+                    + 1e-6;
                 tiles.push(TileCone {
                     axis,
-                    half_angle_rad,
+                    cos_half: half_angle_rad.cos(),
+                    sin_half: half_angle_rad.sin(),
                 });
             }
         }
         tiles
     }
 
+    /// The ray of padded pixel `i`, camera frame.
+    fn ray(&self, i: usize) -> Vector3<f64> {
+        Vector3::from(self.rays[i].map(f64::from))
+    }
+
     /// The floor's texture at `(x, y)`, interpolated between texels.
     fn floor_texture_at(&self, x: f64, y: f64) -> f64 {
-        let (gx, gy) = (x / FLOOR_TEXEL_M, y / FLOOR_TEXEL_M);
-        let (fx, fy) = (gx - gx.floor(), gy - gy.floor());
-        // The table repeats: wrap with a mask (the side is a power of two).
-        let wrap = |g: f64| (g.floor() as i64 as usize) & (FLOOR_TEXELS - 1);
-        let (i, j) = (wrap(gx), wrap(gy));
+        // Shifted by whole periods to be positive, a truncation is the floor (`floor` is a
+        // library call here); the table repeats, so a mask wraps (its side is a power of two).
+        let shift = (FLOOR_TEXELS * FLOOR_SHIFT_PERIODS) as f64;
+        let (gx, gy) = (x / FLOOR_TEXEL_M + shift, y / FLOOR_TEXEL_M + shift);
+        let (ix, iy) = (gx as usize, gy as usize);
+        let (fx, fy) = (gx - ix as f64, gy - iy as f64);
+        let (i, j) = (ix & (FLOOR_TEXELS - 1), iy & (FLOOR_TEXELS - 1));
         let (i1, j1) = ((i + 1) & (FLOOR_TEXELS - 1), (j + 1) & (FLOOR_TEXELS - 1));
         let at = |i: usize, j: usize| f64::from(self.floor[j * FLOOR_TEXELS + i]);
         let top = at(i, j) * (1.0 - fx) + at(i1, j) * fx;
@@ -614,7 +661,7 @@ impl CameraView {
             }
             Hit::Shape(i) => {
                 let (albedo, normal, sub) = self.shapes[i].surface(&point, ray);
-                (albedo, normal, ((i as u32 + 2) << SOLID_SHIFT) | sub)
+                (albedo, normal, ((self.solids[i] + 2) << SOLID_SHIFT) | sub)
             }
         };
         let shade = AMBIENT * (0.8 + 0.2 * normal.z) + DIRECT * normal.dot(&self.light).max(0.0);
@@ -822,7 +869,7 @@ fn cone_albedo(colour: ConeColour) -> [f64; 3] {
 
 /// The world's solids: walls (without the crates' sides, which the crates draw), crates and
 /// cones.
-fn scene(world: &WorldFile) -> Result<Vec<Shape>, CameraViewError> {
+fn scene(world: &WorldFile) -> Result<(Vec<Shape>, Vec<u32>), CameraViewError> {
     let crate_sides: Vec<Segment> = world.crates.iter().flat_map(CrateSpec::sides).collect();
     let walls = match &world.world {
         World::Walls(segments) => segments
@@ -835,13 +882,28 @@ fn scene(world: &WorldFile) -> Result<Vec<Shape>, CameraViewError> {
     if walls.len() > MAX_WALL_FACES {
         return Err(CameraViewError::TooManyWalls(walls.len()));
     }
-    let mut shapes: Vec<Shape> = walls
-        .iter()
-        .map(|s| Shape::Wall {
-            a: [s.a.x, s.a.y],
-            b: [s.b.x, s.b.y],
-        })
-        .collect();
+    let (mut shapes, mut solids) = (Vec::new(), Vec::new());
+    for (solid, wall) in walls.iter().enumerate() {
+        // Pieces of a long wall have small bounding spheres: the tiles looking at the floor
+        // before it need not test it.
+        let length = wall.a.distance_to(wall.b);
+        let pieces = (length / WALL_PIECE_M).ceil().clamp(1.0, MAX_WALL_PIECES);
+        let at = |k: f64| {
+            let t = k / pieces;
+            [
+                wall.a.x + t * (wall.b.x - wall.a.x),
+                wall.a.y + t * (wall.b.y - wall.a.y),
+            ]
+        };
+        for k in 0..pieces as u32 {
+            let k = f64::from(k);
+            shapes.push(Shape::Wall {
+                a: at(k),
+                b: at(k + 1.0),
+            });
+            solids.push(solid as u32);
+        }
+    }
     for spec in &world.crates {
         shapes.push(Shape::Crate(Box::new(CrateBody::new(spec))));
         let top = Point3::new(spec.centre.x, spec.centre.y, spec.size_m);
@@ -861,7 +923,10 @@ fn scene(world: &WorldFile) -> Result<Vec<Shape>, CameraViewError> {
             cone.colour,
         )));
     }
-    Ok(shapes)
+    // Crates and cones are solids of their own, numbered after the walls.
+    let pieces = solids.len();
+    solids.extend((pieces..shapes.len()).map(|k| (walls.len() + k - pieces) as u32));
+    Ok((shapes, solids))
 }
 
 /// The sides of a grid's occupied cells that face free (or unknown) cells, runs along a row
