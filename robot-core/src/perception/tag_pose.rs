@@ -156,8 +156,8 @@ pub fn crate_centre(
 }
 
 /// Whether the rays make a convex quadrilateral that turns the way the library's corners do on
-/// a tag's front (clockwise on the screen, whose y points down): a square in front of the
-/// camera images to nothing else. Each corner must turn by more than MIN_TURN_SIN's angle, so
+/// a tag's front (counter-clockwise on the screen: negative turns, as y points down): a square
+/// in front of the camera images to nothing else. Each corner must turn by more than MIN_TURN_SIN's angle, so
 /// points on a line, bent a little by the lens's distortion, do not pass.
 fn faces_the_camera(rays: &[Vector2<f64>; 4]) -> bool {
     (0..4).all(|i| {
