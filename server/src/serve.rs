@@ -135,8 +135,8 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         (Some((pico, lidar)), _) => Box::new(SerialLink::start(pico, lidar)),
         (None, Some(world)) => Box::new(SimLink::start(
             world.clone(),
-            config.sim.clone(),
-            config.firmware.clone(),
+            config.sim,
+            config.firmware,
             args.speed,
         )),
         (None, None) => bail!("no world for the simulator"),

@@ -78,9 +78,9 @@ pub enum PerceptionError {
     /// A setting is outside its range.
     #[error("perception: {0}")]
     Config(#[from] OutOfRange),
-    /// The detector could not be made.
+    /// The detector could not be made (boxed: its own settings' error is large).
     #[error(transparent)]
-    Detector(#[from] TagDetectorError),
+    Detector(Box<TagDetectorError>),
 }
 
 /// A tag on a frame and, when it was good enough, where it puts its crate.
@@ -139,9 +139,10 @@ impl Perception {
         intrinsics.validate()?;
         mount.validate()?;
         Ok(Perception {
-            tags: TagDetector::new(config.detector)?,
+            tags: TagDetector::new(config.detector)
+                .map_err(|e| PerceptionError::Detector(Box::new(e)))?,
             cones: ConeDetector::new(config.cones.clone())?,
-            landmarks: LandmarkMap::new(config.landmarks.clone()).map_err(|e| match e {
+            landmarks: LandmarkMap::new(config.landmarks).map_err(|e| match e {
                 LandmarkError::Config(e) => PerceptionError::Config(e.within("landmarks")),
             })?,
             config,

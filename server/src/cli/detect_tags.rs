@@ -200,7 +200,7 @@ fn print_table(out: &mut impl Write, report: &ImageReport) -> std::io::Result<()
 
 #[cfg(test)]
 mod tests {
-    use super::*;
+    use crate::files::parse_camera;
     use robot_core::perception::tag_pose::solve_tag_pose;
 
     const PI_CAMERA: &str = "width = 640\nheight = 480\nfx = 505.0\nfy = 503.0\n\
