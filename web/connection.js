@@ -26,6 +26,8 @@ const SILENT_MS = 4000;
  * @property {(data: ArrayBuffer) => void} onBinary
  * @property {(state: ConnectionState) => void} [onState]
  * @property {() => Promise<boolean>} [beforeConnect] false: do not connect now (e.g. no token yet)
+ * @property {readonly string[]} [streams] asked for on every open (the server's default leaves
+ *   out `camera`, whose frames only a page that shows them should cost the robot)
  */
 
 export class Connection {
@@ -110,6 +112,7 @@ export class Connection {
     socket.onopen = () => {
       if (socket !== this.socket) return;
       this.#setState({ phase: 'open', attempt: 0, retryAtMs: 0, detail: '' });
+      if (this.handlers.streams) socket.send(JSON.stringify({ subscribe: this.handlers.streams }));
       this.lastMessageMs = performance.now();
       this.watchdog = setInterval(() => {
         if (socket !== this.socket || performance.now() - this.lastMessageMs < SILENT_MS) return;

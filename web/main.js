@@ -96,6 +96,7 @@ const connection = new Connection(() => api.wsUrl(), {
   onText: (text) => { if (app.live) state.handleText(text); },
   onBinary: (data) => { if (app.live) state.handleBinary(data); },
   beforeConnect: authorize,
+  streams: STREAMS,
 });
 
 /** @type {App} */

@@ -23,7 +23,8 @@ const MAP_PERIOD: Duration = Duration::from_millis(250);
 /// that much of the server's memory.
 const MAX_MESSAGE: usize = 64 * 1024;
 
-/// Streams a client can ask for; all by default.
+/// Streams a client can ask for; all but `camera` by default (its JPEGs are a few hundred
+/// KiB a second: only a client that shows them asks).
 const STREAMS: [&str; 11] = [
     "status",
     "pose",
@@ -88,7 +89,8 @@ async fn client(mut socket: WebSocket, state: Arc<AppState>) {
     let mut s = state.runtime.streams.clone();
     let mut pid = state.runtime.pid.clone();
     let mut perception = state.perception.clone();
-    let mut wanted: HashSet<&'static str> = STREAMS.into_iter().collect();
+    let mut wanted: HashSet<&'static str> =
+        STREAMS.into_iter().filter(|&s| s != "camera").collect();
     // The client's copy of the map, to send only the tiles that changed.
     let mut sent_map: Option<(u64, usize, usize, Vec<i8>)> = None;
     // Slower streams go out at most this often, the map on its own clock.
