@@ -3,7 +3,7 @@
 
 use std::io::Cursor;
 
-use image::{DynamicImage, GrayImage, ImageError, ImageFormat, ImageReader, Limits};
+use image::{DynamicImage, GrayImage, ImageError, ImageFormat, ImageReader, Limits, RgbImage};
 use thiserror::Error;
 
 use crate::camera::MAX_SIDE_PX;
@@ -107,7 +107,11 @@ pub fn to_grey(image: &DynamicImage) -> GrayImage {
     if !image.color().has_color() {
         return image.to_luma8();
     }
-    let rgb = image.to_rgb8();
+    rgb_to_grey(&image.to_rgb8())
+}
+
+/// A colour frame's BT.601 grey (see [`to_grey`]): what the detector is given.
+pub fn rgb_to_grey(rgb: &RgbImage) -> GrayImage {
     GrayImage::from_fn(rgb.width(), rgb.height(), |x, y| {
         let [r, g, b] = rgb.get_pixel(x, y).0.map(u32::from);
         let luma = (299 * r + 587 * g + 114 * b + 500) / 1000;

@@ -3,6 +3,7 @@
 //! pose at the frame's time, and the landmark map updated with what is sure enough to count.
 
 use super::cones::{cone_centre, ConeDetection, ConeDetector, ConeDetectorConfig};
+use super::image_input::rgb_to_grey;
 use super::landmarks::{sighting_covariance, LandmarkConfig, LandmarkError, LandmarkMap, Sighting};
 use super::tag_pose::{crate_centre, estimate_pose, TagPose};
 use super::tags::{TagDetection, TagDetector, TagDetectorConfig, TagDetectorError};
@@ -169,7 +170,7 @@ impl Perception {
         if image.dimensions() != (self.intrinsics.width, self.intrinsics.height) {
             return FrameResult::default();
         }
-        let grey = image::DynamicImage::ImageRgb8(image.clone()).into_luma8();
+        let grey = rgb_to_grey(image);
         let detections = self.tags.detect(&grey).unwrap_or_default();
         let camera_to_robot = self.mount.camera_to_robot();
         let mut sightings = Vec::new();

@@ -24,6 +24,7 @@ use robot_core::camera::{CameraIntrinsics, CameraMount};
 use robot_core::eval::Summary;
 use robot_core::exploration::ExplorationState;
 use robot_core::geometry::{Point2, Pose2};
+use robot_core::perception::image_input::rgb_to_grey;
 use robot_core::perception::landmarks::{Landmark, LandmarkKind};
 use robot_core::perception::pipeline::Perception;
 use robot_core::perception::tags::{TagDetector, TagDetectorConfig};
@@ -214,7 +215,7 @@ fn timing(
         let started = Instant::now();
         let image = view.render(pose, &mut rng);
         render.push(ms(started));
-        let grey = image::DynamicImage::ImageRgb8(image.clone()).into_luma8();
+        let grey = rgb_to_grey(&image);
         let started = Instant::now();
         detector.detect(&grey)?;
         detect.push(ms(started));
