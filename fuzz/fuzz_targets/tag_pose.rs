@@ -22,14 +22,11 @@ fuzz_target!(|data: &[u8]| {
     }
     let size_m = numbers.next().unwrap_or(0.08);
     let k1 = numbers.next();
+    // The simulated Pi camera, with the fuzzer's k1 or no distortion at all.
+    let pi_camera = CameraIntrinsics::default();
     let camera = CameraIntrinsics {
-        width: 640,
-        height: 480,
-        fx: 505.0,
-        fy: 503.0,
-        cx: 318.0,
-        cy: 242.0,
         distortion: k1.map(|k1| [k1, -0.42, 0.001, -0.002, 0.25]),
+        ..pi_camera
     };
     let Ok(pose) = solve_tag_pose(&corners, &camera, size_m) else {
         return;

@@ -3,9 +3,10 @@
 use anyhow::Context;
 use robot_core::camera::CameraIntrinsics;
 use robot_core::grid::OccupancyGrid;
+use robot_core::perception::image_input::MAX_DECODE_BYTES;
 use robot_core::sim::WorldFile;
 use std::fs::{File, OpenOptions};
-use std::io::{self, Write};
+use std::io::{self, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -44,6 +45,21 @@ pub fn read_bytes(path: &Path) -> Result<Vec<u8>, FileError> {
         path: path.to_path_buf(),
         source,
     })
+}
+
+/// Reads an image file's bytes, at most what a decodable frame can take
+/// ([`MAX_DECODE_BYTES`]): a huge file is refused, not held in memory. Decode them with
+/// [`robot_core::perception::image_input::load_image`].
+pub fn read_image_bytes(path: &Path) -> anyhow::Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    File::open(path)
+        .and_then(|f| f.take(MAX_DECODE_BYTES + 1).read_to_end(&mut bytes))
+        .context("cannot read the file")?;
+    anyhow::ensure!(
+        bytes.len() as u64 <= MAX_DECODE_BYTES,
+        "larger than the {MAX_DECODE_BYTES} bytes an image may have"
+    );
+    Ok(bytes)
 }
 
 /// Writes a file whole or not at all, even if the process is killed or the power fails: a

@@ -23,9 +23,11 @@ pub struct Server {
 }
 
 impl Server {
-    /// `botlab serve --bind 127.0.0.1:0 --speed 10`.
+    /// `botlab serve --bind 127.0.0.1:0 --speed 10 --camera off`: at ten times real time the
+    /// simulated camera renders all a core can, and a dozen servers at once would starve each
+    /// other; a test of the camera starts its server `with_args`.
     pub fn start() -> Server {
-        Server::with_args(&["--bind", "127.0.0.1:0", "--speed", "10"])
+        Server::with_args(&["--bind", "127.0.0.1:0", "--speed", "10", "--camera", "off"])
     }
 
     /// `botlab serve ARGS`; waits for the address line (and the token line if one follows).

@@ -136,9 +136,7 @@ impl Perception {
         intrinsics: CameraIntrinsics,
         mount: CameraMount,
     ) -> Result<Self, PerceptionError> {
-        config.validate()?;
-        intrinsics.validate()?;
-        mount.validate()?;
+        Self::validate(&config, &intrinsics, &mount)?;
         Ok(Perception {
             tags: TagDetector::new(config.detector)
                 .map_err(|e| PerceptionError::Detector(Box::new(e)))?,
@@ -150,6 +148,19 @@ impl Perception {
             intrinsics,
             mount,
         })
+    }
+
+    /// Whether [`Perception::new`] takes these: every setting within its range. Checks without
+    /// making a detector (the library's are not `Send`, and each leaks its tag family).
+    pub fn validate(
+        config: &PerceptionConfig,
+        intrinsics: &CameraIntrinsics,
+        mount: &CameraMount,
+    ) -> Result<(), PerceptionError> {
+        config.validate()?;
+        intrinsics.validate()?;
+        mount.validate()?;
+        Ok(())
     }
 
     /// The landmarks so far.

@@ -345,17 +345,10 @@ mod tests {
     /// The crates' tags: an 8 cm black square.
     const TAG_M: f64 = 0.08;
 
-    /// A Pi camera module v2 at 640 × 480, with the distortion of a typical calibration.
+    /// A Pi camera module v2 at 640 × 480, with the distortion of a typical calibration: the
+    /// simulated camera's.
     fn pi_camera() -> CameraIntrinsics {
-        CameraIntrinsics {
-            width: 640,
-            height: 480,
-            fx: 505.0,
-            fy: 503.0,
-            cx: 318.0,
-            cy: 242.0,
-            distortion: Some([0.16, -0.42, 0.001, -0.002, 0.25]),
-        }
+        CameraIntrinsics::default()
     }
 
     /// A tag `distance_m` ahead, `right_m` to the side, turned `turn_deg` about its vertical

@@ -1066,17 +1066,10 @@ mod tests {
     use rand::rngs::StdRng;
     use std::f64::consts::PI;
 
-    /// A Pi camera module v2 at 640 × 480, with the distortion of a typical calibration.
+    /// A Pi camera module v2 at 640 × 480, with the distortion of a typical calibration: the
+    /// simulated camera's.
     fn pi_camera() -> CameraIntrinsics {
-        CameraIntrinsics {
-            width: 640,
-            height: 480,
-            fx: 505.0,
-            fy: 503.0,
-            cx: 318.0,
-            cy: 242.0,
-            distortion: Some([0.16, -0.42, 0.001, -0.002, 0.25]),
-        }
+        CameraIntrinsics::default()
     }
 
     /// A wide lens with strong barrel distortion: 8 px at the top of the image.

@@ -3,14 +3,15 @@
 //! as the course calibrates with a checkerboard, written as a camera file; or, with
 //! `--print-board`, the board to print.
 
-use crate::files::write_atomically;
+use crate::files::{read_image_bytes, write_atomically};
 use anyhow::{ensure, Context, Result};
-use image::{GrayImage, ImageReader, Limits};
+use image::GrayImage;
 use rayon::prelude::*;
 use robot_core::camera::MAX_SIDE_PX;
 use robot_core::perception::calibration::{
     board_image, AprilGrid, Calibration, CalibrationConfig, CameraCalibrator, ViewOutcome,
 };
+use robot_core::perception::image_input::{load_image, to_grey};
 use robot_core::perception::tags::{TagDetection, TagDetector, TagDetectorConfig};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -202,23 +203,18 @@ fn detect_all(paths: &[PathBuf]) -> Result<(u32, u32, Vec<Vec<TagDetection>>)> {
     Ok((width, height, found.into_iter().map(|(_, t)| t).collect()))
 }
 
-/// A photo as grey levels; a header claiming more than a camera delivers is refused before
-/// anything is allocated for it.
+/// A photo as grey levels (the detector's, BT.601); a header claiming more than a camera
+/// delivers is refused before anything is allocated for it.
 fn load_grey(path: &Path) -> Result<GrayImage> {
-    let mut reader = ImageReader::open(path)
-        .and_then(ImageReader::with_guessed_format)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    let mut limits = Limits::default();
-    limits.max_image_width = Some(MAX_SIDE_PX);
-    limits.max_image_height = Some(MAX_SIDE_PX);
-    reader.limits(limits);
-    let image = reader.decode().with_context(|| {
+    let bytes =
+        read_image_bytes(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let image = load_image(&bytes).with_context(|| {
         format!(
             "{}: not a PNG or JPEG image of at most {MAX_SIDE_PX} px a side",
             path.display()
         )
     })?;
-    Ok(image.into_luma8())
+    Ok(to_grey(&image))
 }
 
 /// The width of the table's image column: the longest path's.

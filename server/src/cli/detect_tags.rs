@@ -4,15 +4,15 @@
 //! An image that cannot be read, decoded or matched to the camera is named on stderr and left
 //! out; the others are still reported, and the exit status is then 1.
 
-use crate::files::read_camera;
-use anyhow::{bail, ensure, Context, Result};
+use crate::files::{read_camera, read_image_bytes};
+use anyhow::{bail, ensure, Result};
 use mbot_firmware::bounds::check;
 use robot_core::camera::CameraIntrinsics;
-use robot_core::perception::image_input::{load_image, to_grey, MAX_DECODE_BYTES};
+use robot_core::perception::image_input::{load_image, to_grey};
 use robot_core::perception::tag_pose::{estimate_pose, TagPose};
 use robot_core::perception::tags::{TagDetection, TagDetector, TagDetectorConfig};
 use serde::Serialize;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -123,16 +123,7 @@ fn detect_one(
     path: &Path,
     camera: Option<&(CameraIntrinsics, f64)>,
 ) -> Result<ImageReport> {
-    // No more is read than a frame could take: a huge file is not held in memory.
-    let mut bytes = Vec::new();
-    std::fs::File::open(path)
-        .and_then(|f| f.take(MAX_DECODE_BYTES + 1).read_to_end(&mut bytes))
-        .context("cannot read the file")?;
-    ensure!(
-        bytes.len() as u64 <= MAX_DECODE_BYTES,
-        "larger than the {MAX_DECODE_BYTES} bytes an image may have"
-    );
-    let image = load_image(&bytes)?;
+    let image = load_image(&read_image_bytes(path)?)?;
     let (width, height) = (image.width(), image.height());
     if let Some((c, _)) = camera {
         ensure!(

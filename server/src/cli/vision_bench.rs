@@ -261,9 +261,10 @@ fn accuracy(
     };
     let view = CameraView::new(&world, intrinsics, mount, view_config)?;
     let centre = Point2::new(0.0, 0.0);
+    let mut perception = Perception::new(config.perception.clone(), intrinsics, mount)?;
     let mut errors: Vec<(f64, f64)> = Vec::new();
     let mut placed_views = 0;
-    for _ in 0..views {
+    for v in 0..views {
         let range = rng.random_range(BINS[0]..BINS[3]);
         // Seen from up to 50° off the front face's normal, the crate anywhere across the view.
         let look = rng.random_range(-50f64..50.0).to_radians();
@@ -275,9 +276,8 @@ fn accuracy(
             look + std::f64::consts::PI + bearing,
         );
         let image = view.render(robot, &mut rng);
-        // A fresh landmark map each view: only the placements are measured here.
-        let mut perception = Perception::new(config.perception.clone(), intrinsics, mount)?;
-        let found = perception.process(0, 0.0, &image, robot);
+        // Only each frame's placements are measured here, not the landmarks they build.
+        let found = perception.process(v as u64, 0.0, &image, robot);
         let mut placed = false;
         for t in &found.tags {
             let (Some([x, y]), Some(pose)) = (t.crate_centre, &t.pose) else {

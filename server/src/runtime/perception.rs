@@ -143,7 +143,8 @@ impl PerceptionWorker {
                 };
                 tracing::info!("perception: camera {name}");
                 let mut seq = 0u64;
-                let mut confirmed = 0usize;
+                // Landmarks logged as confirmed (ids are never reused).
+                let mut confirmed = std::collections::HashSet::new();
                 while !thread_stop.load(Ordering::Relaxed) {
                     let frame = match camera.next_frame(Duration::from_millis(200)) {
                         Ok(Some(frame)) => frame,
@@ -169,12 +170,17 @@ impl PerceptionWorker {
                         landmarks: landmarks.landmarks(),
                         report: landmarks.report_lines(),
                     };
-                    let now_confirmed = update.landmarks.iter().filter(|l| l.confirmed).count();
-                    if now_confirmed != confirmed {
-                        for line in &update.report {
-                            tracing::info!("landmark confirmed: {line}");
+                    for l in update.landmarks.iter().filter(|l| l.confirmed) {
+                        if confirmed.insert(l.id) {
+                            tracing::info!(
+                                "landmark {} confirmed: {:?} at ({:.3}, {:.3}) m, std {:.3} m",
+                                l.id,
+                                l.kind,
+                                l.mean.x,
+                                l.mean.y,
+                                l.std_m
+                            );
                         }
-                        confirmed = now_confirmed;
                     }
                     landmarks_tx.send_replace(Arc::new(update));
                     let mut jpeg = Vec::new();
