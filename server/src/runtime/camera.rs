@@ -70,29 +70,36 @@ impl RobotClock {
 }
 
 /// The simulated camera: renders the simulator's world from the robot's true pose, at the
-/// camera's rate of robot time.
+/// camera's rate of robot time but never more often than that rate of wall time, so that a
+/// simulator run faster than real time (`--speed`) does not spend more of the machine on
+/// rendering and detection than a real-time one (a frame is ~30 ms of one core).
 pub struct SimCamera {
     view: CameraView,
     pose: watch::Receiver<PoseUpdate>,
     period_us: i64,
     next_us: i64,
+    wall_period: Duration,
+    last_wall: Option<Instant>,
     rng: StdRng,
 }
 
 impl SimCamera {
-    /// A camera taking `rate_hz` frames per second of robot time of the simulator whose poses
-    /// `pose` carries.
+    /// A camera taking `rate_hz` frames per second of robot time (and at most per second of
+    /// wall time) of the simulator whose poses `pose` carries.
     pub fn new(
         view: CameraView,
         rate_hz: f64,
         seed: u64,
         pose: watch::Receiver<PoseUpdate>,
     ) -> Self {
+        let period_s = 1.0 / rate_hz.max(0.1);
         SimCamera {
             view,
             pose,
-            period_us: (1e6 / rate_hz.max(0.1)) as i64,
+            period_us: (period_s * 1e6) as i64,
             next_us: 0,
+            wall_period: Duration::from_secs_f64(period_s),
+            last_wall: None,
             rng: StdRng::seed_from_u64(seed),
         }
     }
@@ -113,8 +120,13 @@ impl Camera for SimCamera {
                 return Err(CameraError::Stopped);
             }
             let latest = *self.pose.borrow_and_update();
-            if let Some(truth) = latest.truth.filter(|_| latest.time_us >= self.next_us) {
+            let wall_due = self
+                .last_wall
+                .is_none_or(|last| last.elapsed() >= self.wall_period);
+            let due = wall_due && latest.time_us >= self.next_us;
+            if let Some(truth) = latest.truth.filter(|_| due) {
                 self.next_us = latest.time_us + self.period_us;
+                self.last_wall = Some(Instant::now());
                 let pose = Pose2::new(truth.x, truth.y, truth.theta);
                 let image = self.view.render(pose, &mut self.rng);
                 return Ok(Some(CameraFrame {
@@ -131,5 +143,89 @@ impl Camera for SimCamera {
 
     fn name(&self) -> String {
         "sim".into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use robot_core::camera::CameraMount;
+    use robot_core::sim::camera_view::CameraViewConfig;
+    use robot_core::sim::WorldFile;
+
+    fn small_camera() -> CameraIntrinsics {
+        CameraIntrinsics {
+            width: 64,
+            height: 48,
+            fx: 50.0,
+            fy: 50.0,
+            cx: 32.0,
+            cy: 24.0,
+            distortion: None,
+        }
+    }
+
+    fn sim_camera(rate_hz: f64) -> (SimCamera, watch::Sender<PoseUpdate>) {
+        let world = WorldFile::parse("start 0 0 0\nwall -1 -1 1 -1\nwall 1 -1 1 1\n")
+            .expect("a valid world");
+        let config = CameraViewConfig {
+            rate_hz,
+            ..CameraViewConfig::default()
+        };
+        let view = CameraView::new(&world, small_camera(), CameraMount::default(), config)
+            .expect("a valid camera");
+        let (tx, rx) = watch::channel(PoseUpdate::default());
+        (SimCamera::new(view, rate_hz, 1, rx), tx)
+    }
+
+    fn at(time_us: i64) -> PoseUpdate {
+        PoseUpdate {
+            time_us,
+            truth: Some(Pose2::new(0.0, 0.0, 0.0).into()),
+            ..PoseUpdate::default()
+        }
+    }
+
+    #[test]
+    fn frames_follow_robot_time_at_the_camera_rate() {
+        let (mut camera, tx) = sim_camera(10.0);
+        tx.send_replace(at(1_000_000));
+        let first = camera.next_frame(Duration::from_secs(1)).expect("a camera");
+        assert_eq!(first.map(|f| f.time_us), Some(1_000_000));
+        // 50 ms of robot time later the next frame is not due yet.
+        tx.send_replace(at(1_050_000));
+        let early = camera.next_frame(Duration::from_millis(20)).expect("a camera");
+        assert!(early.is_none());
+    }
+
+    #[test]
+    fn a_fast_simulator_gets_no_more_frames_per_wall_second_than_the_rate() {
+        let (mut camera, tx) = sim_camera(20.0);
+        // Robot time runs 100 × faster than the wall clock.
+        let started = Instant::now();
+        let mut frames = 0;
+        while started.elapsed() < Duration::from_millis(500) {
+            let robot_us = i64::try_from(started.elapsed().as_micros()).unwrap_or(0) * 100;
+            tx.send_replace(at(robot_us));
+            if camera
+                .next_frame(Duration::from_millis(5))
+                .expect("a camera")
+                .is_some()
+            {
+                frames += 1;
+            }
+        }
+        // 20 Hz of wall time over 0.5 s, where robot time alone would allow 1000.
+        assert!((8..=11).contains(&frames), "{frames} frames");
+    }
+
+    #[test]
+    fn a_stopped_runtime_stops_the_camera() {
+        let (mut camera, tx) = sim_camera(10.0);
+        drop(tx);
+        assert!(matches!(
+            camera.next_frame(Duration::from_millis(10)),
+            Err(CameraError::Stopped)
+        ));
     }
 }

@@ -58,8 +58,9 @@ describe('driving and tuning', () => {
     await waitForText(page, '#drive-cmd', /none/);
     const stopped = await standsStill();
     await page.keyboard.up('w');
+    // How far W went depends on how long the screenshot took: S backs up to the start.
     await page.keyboard.down('s');
-    await eventually(async () => (await status(suite.server.url)).pose.x < stopped.x - 0.1, { what: 'the robot to back up under S' });
+    await eventually(async () => (await status(suite.server.url)).pose.x < Math.min(stopped.x - 0.1, start.x + 0.05), { what: 'the robot to back up under S' });
     await page.keyboard.up('s');
     const back = await standsStill();
     assert.ok(Math.abs(back.x - start.x) < 0.2, `ended at ${back.x}, started at ${start.x}`);
