@@ -194,7 +194,9 @@ mod tests {
         assert_eq!(first.map(|f| f.time_us), Some(1_000_000));
         // 50 ms of robot time later the next frame is not due yet.
         tx.send_replace(at(1_050_000));
-        let early = camera.next_frame(Duration::from_millis(20)).expect("a camera");
+        let early = camera
+            .next_frame(Duration::from_millis(20))
+            .expect("a camera");
         assert!(early.is_none());
     }
 
