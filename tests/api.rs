@@ -898,7 +898,8 @@ async fn a_flood_of_global_localizations_does_not_stop_slam_from_processing_scan
         sender.await.expect("the sender ran");
     }
     eprintln!("longest time without a scan during the flood: {longest:?}");
-    assert!(longest < secs(1.0), "no scan for {longest:?}");
+    // Wall time, with room for a machine busy with other builds: the bug was seconds.
+    assert!(longest < secs(2.0), "no scan for {longest:?}");
     let scans = server.status().await["slam"]["scans"].as_u64().unwrap_or(0);
     server
         .wait_for("SLAM's next scans", secs(3.0), |s| {

@@ -10,3 +10,4 @@ pub mod hw;
 pub mod plot;
 pub mod runtime;
 pub mod serve;
+pub mod sim_link;

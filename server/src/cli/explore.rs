@@ -5,9 +5,9 @@
 
 use crate::config::RobotConfig;
 use crate::files::{read_world, write_atomically};
-use crate::runtime::sim_link::SimLink;
 use crate::runtime::state::{NavStatus, PoseDto, Status};
 use crate::runtime::{Request, Runtime};
+use crate::sim_link::SimLink;
 use anyhow::{ensure, Context, Result};
 use robot_core::exploration::{ExplorationState, FrontierCost};
 use serde::Serialize;

@@ -6,31 +6,14 @@ pub mod camera;
 pub mod lidar;
 pub mod pico;
 pub mod rplidar;
+pub mod serial_link;
 
-use crate::runtime::link::LinkEvent;
+pub use serial_link::SerialLink;
+
+use crate::runtime::link::{Device, LinkEvent};
 use std::sync::mpsc::Sender;
 use std::sync::{Arc, Mutex};
 use std::time::{SystemTime, UNIX_EPOCH};
-
-/// The robot's devices.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Device {
-    /// The control board.
-    Pico,
-    /// The lidar.
-    Lidar,
-}
-
-impl Device {
-    /// Its name in messages.
-    pub fn name(self) -> &'static str {
-        match self {
-            Device::Pico => "pico",
-            Device::Lidar => "lidar",
-        }
-    }
-}
 
 /// How one port is doing, shared between its task and the link's health.
 #[derive(Debug, Clone, Default)]

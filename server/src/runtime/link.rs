@@ -1,7 +1,6 @@
 //! Where the robot is: a [`Link`] carries commands to the robot's Pico and brings its telemetry
 //! and lidar scans back. The runtime does not know which link it has.
 
-use crate::hw::Device;
 use mbot_firmware::protocol::Message;
 use robot_core::geometry::Pose2;
 use robot_core::scan::{LidarScan, StampedPose};
@@ -10,6 +9,26 @@ use serde::Serialize;
 use std::sync::mpsc::Receiver;
 use std::sync::Mutex;
 use std::time::Instant;
+
+/// The robot's devices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Device {
+    /// The control board.
+    Pico,
+    /// The lidar.
+    Lidar,
+}
+
+impl Device {
+    /// Its name in messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Device::Pico => "pico",
+            Device::Lidar => "lidar",
+        }
+    }
+}
 
 /// What a link delivers.
 #[derive(Debug, Clone)]

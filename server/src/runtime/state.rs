@@ -192,6 +192,20 @@ pub enum NavStatus {
     },
 }
 
+impl NavStatus {
+    /// The state's name, as the JSON's `state` says it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            NavStatus::Idle => "idle",
+            NavStatus::Following { .. } => "following",
+            NavStatus::Reached { .. } => "reached",
+            NavStatus::Failed { .. } => "failed",
+            NavStatus::Blocked { .. } => "blocked",
+            NavStatus::Cancelled { .. } => "cancelled",
+        }
+    }
+}
+
 /// SLAM's part of the status.
 #[derive(Debug, Clone, Serialize, PartialEq, Default)]
 pub struct SlamStatus {

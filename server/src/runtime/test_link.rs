@@ -55,16 +55,40 @@ pub struct Harness {
     pub events: Option<Sender<LinkEvent>>,
 }
 
+/// What a test holds of a [`TestLink`]: what the loop sent, the switch that makes it panic,
+/// and the sender of the link's events (dropping it closes the link).
+pub struct Controls {
+    /// What the loop sent so far.
+    pub sent: Arc<Mutex<Vec<Message>>>,
+    /// Makes the loop panic on its next pace.
+    pub panic_armed: Arc<AtomicBool>,
+    /// Events for the loop.
+    pub events: Sender<LinkEvent>,
+}
+
+impl TestLink {
+    /// A link and its controls.
+    pub fn new() -> (Self, Controls) {
+        let (events_tx, events_rx) = channel();
+        let sent = Arc::new(Mutex::new(Vec::new()));
+        let panic_armed = Arc::new(AtomicBool::new(false));
+        let link = TestLink {
+            sent: Arc::clone(&sent),
+            panic_armed: Arc::clone(&panic_armed),
+            events: Some(events_rx),
+        };
+        let controls = Controls {
+            sent,
+            panic_armed,
+            events: events_tx,
+        };
+        (link, controls)
+    }
+}
+
 /// A runtime with default settings on a test link.
 pub fn start() -> Harness {
-    let (events_tx, events_rx) = channel();
-    let sent = Arc::new(Mutex::new(Vec::new()));
-    let panic_armed = Arc::new(AtomicBool::new(false));
-    let link = TestLink {
-        sent: Arc::clone(&sent),
-        panic_armed: Arc::clone(&panic_armed),
-        events: Some(events_rx),
-    };
+    let (link, controls) = TestLink::new();
     let runtime = Runtime::start(
         Box::new(link),
         RuntimeConfig::default(),
@@ -73,9 +97,9 @@ pub fn start() -> Harness {
     .expect("the runtime starts");
     Harness {
         runtime,
-        sent,
-        panic_armed,
-        events: Some(events_tx),
+        sent: controls.sent,
+        panic_armed: controls.panic_armed,
+        events: Some(controls.events),
     }
 }
 

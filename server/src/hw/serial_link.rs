@@ -2,9 +2,9 @@
 //! ([`crate::hw`]), each on its own tokio task, their telemetry and scans merged into one event
 //! stream. Its clock is Unix time, which timesync sets the Pico's to.
 
-use super::link::{Link, LinkEvent, LinkHealth, RateMeter};
-use crate::hw::pico::PicoCommand;
-use crate::hw::{self, Device, SharedHealth};
+use super::pico::PicoCommand;
+use super::{self as hw, SharedHealth};
+use crate::runtime::link::{Device, Link, LinkEvent, LinkHealth, RateMeter};
 use mbot_firmware::protocol::{Message, MotorPwm, Twist2D};
 use robot_core::geometry::Pose2;
 use std::path::PathBuf;

@@ -2,7 +2,7 @@
 //! factor faster than real time and never further ahead than the runtime allows
 //! ([`Link::pace`]), and talks through the same messages a Pico would.
 
-use super::link::{Link, LinkEvent, LinkHealth, RateMeter};
+use crate::runtime::link::{Link, LinkEvent, LinkHealth, RateMeter};
 use mbot_firmware::protocol::Message;
 use mbot_firmware::FirmwareConfig;
 use robot_core::geometry::Pose2;
