@@ -72,7 +72,10 @@ impl SimLink {
         let thread_shared = Arc::clone(&shared);
         let thread = std::thread::Builder::new()
             .name("sim".into())
-            .spawn(move || run(sim, cmd_rx, ev_tx, &thread_shared, speed))
+            .spawn(move || {
+                let _span = tracing::info_span!("sim").entered();
+                run(sim, cmd_rx, ev_tx, &thread_shared, speed)
+            })
             .ok();
         SimLink {
             commands: cmd_tx,

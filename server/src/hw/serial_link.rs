@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use std::sync::mpsc::{channel, Receiver};
 use std::time::Duration;
 use tokio::sync::mpsc::{unbounded_channel, UnboundedSender};
+use tracing::Instrument;
 
 /// The lidar's range: RPLidar A1/A2 measure to 12 m.
 const LIDAR_MAX_RANGE_M: f32 = 12.0;
@@ -41,20 +42,21 @@ impl SerialLink {
         let (pico, lidar) = (SharedHealth::default(), SharedHealth::default());
         let (close_lidar, close_rx) = tokio::sync::watch::channel(false);
         let (closed_tx, lidar_closed) = channel();
-        tokio::spawn(hw::pico::run(
-            pico_port,
-            cmd_rx,
-            ev_tx.clone(),
-            pico.clone(),
-        ));
-        tokio::spawn(hw::lidar::run(
-            lidar_port,
-            LIDAR_MAX_RANGE_M,
-            ev_tx,
-            lidar.clone(),
-            close_rx,
-            closed_tx,
-        ));
+        tokio::spawn(
+            hw::pico::run(pico_port, cmd_rx, ev_tx.clone(), pico.clone())
+                .instrument(tracing::info_span!("pico")),
+        );
+        tokio::spawn(
+            hw::lidar::run(
+                lidar_port,
+                LIDAR_MAX_RANGE_M,
+                ev_tx,
+                lidar.clone(),
+                close_rx,
+                closed_tx,
+            )
+            .instrument(tracing::info_span!("lidar")),
+        );
         SerialLink {
             commands: cmd_tx,
             close_lidar,

@@ -109,6 +109,7 @@ impl Runtime {
         let thread = std::thread::Builder::new()
             .name("robot".into())
             .spawn(move || {
+                let _span = tracing::info_span!("robot").entered();
                 let ended = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                     robot.run(events, req_rx, slam_rx)
                 }));

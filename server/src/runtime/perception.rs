@@ -133,6 +133,7 @@ impl PerceptionWorker {
         let thread = std::thread::Builder::new()
             .name("perception".into())
             .spawn(move || {
+                let _span = tracing::info_span!("perception").entered();
                 let name = camera.name();
                 let mut perception = match Perception::new(config, intrinsics, mount) {
                     Ok(p) => p,
@@ -141,7 +142,7 @@ impl PerceptionWorker {
                         return;
                     }
                 };
-                tracing::info!("perception: camera {name}");
+                tracing::info!("camera {name}");
                 let mut seq = 0u64;
                 // Landmarks logged as confirmed (ids are never reused).
                 let mut confirmed = std::collections::HashSet::new();

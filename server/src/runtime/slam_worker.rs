@@ -157,7 +157,10 @@ impl SlamWorker {
         let thread_slot = Arc::clone(&slot);
         let thread = std::thread::Builder::new()
             .name("slam".into())
-            .spawn(move || run(engine, &thread_slot, &publishers, &results))
+            .spawn(move || {
+                let _span = tracing::info_span!("slam").entered();
+                run(engine, &thread_slot, &publishers, &results)
+            })
             .ok();
         SlamWorker { slot, thread }
     }
