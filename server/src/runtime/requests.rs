@@ -81,21 +81,31 @@ impl RobotLoop {
                 } else {
                     self.slam_commands([SlamCommand::Reset])
                 };
+                if result.is_ok() {
+                    tracing::info!("SLAM reset: mapping again on an empty map");
+                }
                 self.answer(reply, result);
             }
             Request::LoadMap(grid, reply) => {
                 let mode = SlamMode::LocalizationOnly;
+                let (w, h, r) = (grid.width(), grid.height(), grid.resolution_m());
                 let result = self
                     .slam_commands([SlamCommand::SetMode(mode, Some(*grid))])
                     .map(|()| self.set_slam_mode(mode));
+                if result.is_ok() {
+                    tracing::info!("map loaded: {w} × {h} cells of {r} m, localizing on it");
+                }
                 self.answer(reply, result);
             }
             Request::Localize(pose, reply) => {
                 let result = match pose {
-                    Some(p) => self
-                        .slam_commands([SlamCommand::InitialPose(p)])
-                        .map(|()| self.fusion.set_pose(p)),
-                    None => self.slam_commands([SlamCommand::Global]),
+                    Some(p) => self.slam_commands([SlamCommand::InitialPose(p)]).map(|()| {
+                        tracing::info!("initial pose set: {p:?}");
+                        self.fusion.set_pose(p)
+                    }),
+                    None => self.slam_commands([SlamCommand::Global]).map(|()| {
+                        tracing::info!("global localization started");
+                    }),
                 };
                 self.answer(reply, result);
             }
@@ -132,7 +142,14 @@ impl RobotLoop {
         if !matches!(self.behaviour, Some(Behaviour::Goal(_))) {
             self.start_behaviour(Behaviour::Goal(GoalFollowing));
         }
-        Ok(self.nav.path().iter().map(|p| PoseDto::from(*p)).collect())
+        let path: Vec<PoseDto> = self.nav.path().iter().map(|p| PoseDto::from(*p)).collect();
+        tracing::info!(
+            "goal accepted: ({:.2}, {:.2}), a path of {} poses",
+            goal.position.x,
+            goal.position.y,
+            path.len()
+        );
+        Ok(path)
     }
 
     fn start_exploration(&mut self) -> Result<(), RuntimeError> {
