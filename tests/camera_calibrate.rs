@@ -12,19 +12,6 @@ use std::process::{Command, Output};
 
 const BOARD: &str = "aprilgrid:6x6:0.04:0.012";
 
-/// A Pi camera module at 640 × 480 with its typical distortion.
-fn camera() -> CameraIntrinsics {
-    CameraIntrinsics {
-        width: 640,
-        height: 480,
-        fx: 612.0,
-        fy: 609.5,
-        cx: 322.4,
-        cy: 237.1,
-        distortion: Some([0.18, -0.4, 0.001, 0.0012, 0.0]),
-    }
-}
-
 /// A directory of the test's own, emptied first.
 fn temp_dir(test: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!(
@@ -58,7 +45,8 @@ fn photograph(dir: &Path, tilts: &[[f64; 2]]) -> Vec<PathBuf> {
         .enumerate()
         .map(|(k, &tilt)| {
             let view = pose(tilt, 10.0 * k as f64, 0.55);
-            let image = render_view(&board, &camera(), &view, 2).expect("a valid camera");
+            let image = render_view(&board, &CameraIntrinsics::default(), &view, 2)
+                .expect("a valid camera");
             let path = dir.join(format!("view-{k}.png"));
             image.save(&path).expect("write the photo");
             path
@@ -112,7 +100,7 @@ fn photos_of_the_board_calibrate_into_a_camera_file() {
         "{text}"
     );
     let found: CameraIntrinsics = toml::from_str(&text).expect("a camera file");
-    let truth = camera();
+    let truth = CameraIntrinsics::default();
     assert_eq!((found.width, found.height), (640, 480));
     assert!((found.fx / truth.fx - 1.0).abs() < 0.005, "{found:?}");
     assert!((found.fy / truth.fy - 1.0).abs() < 0.005, "{found:?}");

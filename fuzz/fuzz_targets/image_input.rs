@@ -50,13 +50,7 @@ fuzz_target!(|data: &[u8]| {
             continue;
         };
         let r = pose.rotation.matrix();
-        let rtr = r.transpose() * r;
-        for i in 0..3 {
-            for j in 0..3 {
-                let identity = if i == j { 1.0 } else { 0.0 };
-                assert!((rtr[(i, j)] - identity).abs() < 1e-6, "{pose:?}");
-            }
-        }
+        assert!((r.transpose() * r).is_identity(1e-6), "{pose:?}");
         assert!(
             pose.translation_m.z > 0.0 && pose.reprojection_px.is_finite(),
             "{pose:?}"

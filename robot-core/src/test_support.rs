@@ -66,8 +66,13 @@ pub(crate) fn synthetic_scan(
 
 /// A pose at `time_us` on the x axis, heading `theta`.
 pub(crate) fn stamped(time_us: i64, x: f64, theta: f64) -> StampedPose {
+    stamped_at(time_us, x, 0.0, theta)
+}
+
+/// A pose at `time_us`.
+pub(crate) fn stamped_at(time_us: i64, x: f64, y: f64, theta: f64) -> StampedPose {
     StampedPose {
         time_us,
-        pose: Pose2::new(x, 0.0, theta),
+        pose: Pose2::new(x, y, theta),
     }
 }

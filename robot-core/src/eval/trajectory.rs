@@ -69,14 +69,7 @@ pub fn trajectory_error(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::Pose2;
-
-    fn at(time_us: i64, x: f64, y: f64, theta: f64) -> StampedPose {
-        StampedPose {
-            time_us,
-            pose: Pose2::new(x, y, theta),
-        }
-    }
+    use crate::test_support::stamped_at as at;
 
     #[test]
     fn constant_offset_has_rms_but_no_spread() {

@@ -131,13 +131,7 @@ impl PoseFusion {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn at(time_us: i64, x: f64, y: f64, theta: f64) -> StampedPose {
-        StampedPose {
-            time_us,
-            pose: Pose2::new(x, y, theta),
-        }
-    }
+    use crate::test_support::stamped_at as at;
 
     fn close(a: Pose2, b: Pose2) -> bool {
         (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9 && (a.theta - b.theta).abs() < 1e-9
