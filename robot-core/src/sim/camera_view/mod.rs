@@ -1390,7 +1390,7 @@ mod tests {
     #[test]
     #[ignore = "a benchmark: run in release"]
     fn render_speed() {
-        let world = WorldFile::parse(include_str!("../../../static/worlds/warehouse.world"))
+        let world = WorldFile::parse(include_str!("../../../../static/worlds/warehouse.world"))
             .expect("the warehouse");
         let detector =
             crate::perception::cones::ConeDetector::new(Default::default()).expect("detector");
