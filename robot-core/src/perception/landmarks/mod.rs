@@ -8,70 +8,28 @@
 //! decides whether it is fused. A tentative crate also keeps a challenger — the refused
 //! sightings that agree with each other — and swaps to it once it holds more, so a crate whose
 //! first sighting was an outlier is not held at the wrong place.
+//!
+//! `sighting` checks what comes in and `track` fuses it into one landmark; the map here
+//! associates sightings with landmarks, merges those that are one object and prints the crates.
+
+mod sighting;
+mod track;
+
+pub use sighting::{sighting_covariance, Sighting, SightingError, SightingNoiseConfig};
 
 use std::collections::BTreeMap;
 
 use mbot_firmware::bounds::{check, OutOfRange};
-use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::{tag36h11, ConeColour};
-use crate::geometry::{Point2, Pose2};
+use crate::geometry::Point2;
+use sighting::Measurement;
+use track::{gate, majority, Entry, Identity, Track};
 
 /// χ² of 2 degrees of freedom at 99 %: a correct sighting falls outside the gate once in 100.
 pub const CHI2_2DOF_99: f64 = 9.21;
-
-/// Positions further than this from the origin are refused, m: no arena is a kilometre wide.
-const MAX_COORDINATE_M: f64 = 1000.0;
-/// A sighting's stds lie within this range, m: tighter is a bug upstream, looser says nothing.
-const SIGHTING_STD_M: (f64, f64) = (1e-4, 10.0);
-/// A sighting's largest std is at most this many times its smallest. Bounding the condition
-/// number keeps every sum of covariances (or of their inverses) invertible in floating point.
-const MAX_STD_RATIO: f64 = 1000.0;
-/// The longest range [`sighting_covariance`] accepts, m.
-const MAX_RANGE_M: f64 = 100.0;
-/// The colours, in the order of a track's votes.
-const COLOURS: [ConeColour; 4] = [
-    ConeColour::Red,
-    ConeColour::Green,
-    ConeColour::Blue,
-    ConeColour::Yellow,
-];
-
-/// How uncertain a sighting's centre is: a tag's pose from one image is good across the line of
-/// sight and poor along it, and both worsen with range.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SightingNoiseConfig {
-    /// Std on both axes at zero range (corner quantisation, the tag's print, the crate's size), m.
-    pub floor_std_m: f64,
-    /// Along the line of sight the std grows by this times the range squared: depth comes from
-    /// the tag's apparent size, 1/m.
-    pub range_std_per_m2: f64,
-    /// Across it, by the range times this (the bearing's and the robot heading's error), rad.
-    pub bearing_std_rad: f64,
-}
-
-impl Default for SightingNoiseConfig {
-    /// 1.5 cm along and across the line of sight at 1 m, 4.5 cm along it at 2 m.
-    fn default() -> Self {
-        SightingNoiseConfig {
-            floor_std_m: 0.005,
-            range_std_per_m2: 0.01,
-            bearing_std_rad: 0.01,
-        }
-    }
-}
-
-impl SightingNoiseConfig {
-    /// Floor 0.1 mm…1 m, range growth 0…1 /m, bearing 0…0.5 rad.
-    pub fn validate(&self) -> Result<(), OutOfRange> {
-        check("floor_std_m", self.floor_std_m, SIGHTING_STD_M.0, 1.0)?;
-        check("range_std_per_m2", self.range_std_per_m2, 0.0, 1.0)?;
-        check("bearing_std_rad", self.bearing_std_rad, 0.0, 0.5)
-    }
-}
 
 /// The landmark map's settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -152,105 +110,12 @@ impl LandmarkConfig {
     }
 }
 
-/// One thing seen in one camera frame, in the map frame. The frame's number and time come with
-/// the [`LandmarkMap::update`] that brings it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "lowercase")]
-pub enum Sighting {
-    /// A crate, through one of its tags: the tag's pose moved half the crate inwards.
-    Crate {
-        /// The tag's ID in tag36h11 (0…586).
-        tag_id: u32,
-        /// The crate's centre, map frame, m.
-        centre: Point2,
-        /// The centre's covariance, m² (see [`sighting_covariance`]).
-        #[serde(with = "rows")]
-        covariance: Matrix2<f64>,
-        /// The colour of the cone seen on the crate in this frame, if one was.
-        cone: Option<ConeColour>,
-    },
-    /// A cone on the floor: a drop-off (blue, yellow), or a red or green one.
-    Cone {
-        /// Its colour.
-        colour: ConeColour,
-        /// Its position, map frame, m.
-        position: Point2,
-        /// The position's covariance, m².
-        #[serde(with = "rows")]
-        covariance: Matrix2<f64>,
-    },
-}
-
-/// nalgebra is built without serde here: a covariance travels as its rows.
-mod rows {
-    use nalgebra::Matrix2;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-
-    pub fn serialize<S: Serializer>(m: &Matrix2<f64>, s: S) -> Result<S::Ok, S::Error> {
-        [[m[(0, 0)], m[(0, 1)]], [m[(1, 0)], m[(1, 1)]]].serialize(s)
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Matrix2<f64>, D::Error> {
-        let [[xx, xy], [yx, yy]] = <[[f64; 2]; 2]>::deserialize(d)?;
-        Ok(Matrix2::new(xx, xy, yx, yy))
-    }
-}
-
-/// The covariance of a sighting's centre in the map frame, m²: `range_m` and `bearing_rad`
-/// (from the robot's heading, counter-clockwise) locate it from `robot_pose`, whose heading
-/// turns the line of sight into the map frame.
-pub fn sighting_covariance(
-    range_m: f64,
-    bearing_rad: f64,
-    robot_pose: Pose2,
-    config: &SightingNoiseConfig,
-) -> Result<Matrix2<f64>, SightingError> {
-    if !((0.0..=MAX_RANGE_M).contains(&range_m)
-        && bearing_rad.is_finite()
-        && robot_pose.theta.is_finite())
-    {
-        return Err(SightingError::RangeBearing);
-    }
-    let along = config.floor_std_m + config.range_std_per_m2 * range_m * range_m;
-    let across = config.floor_std_m + config.bearing_std_rad * range_m;
-    let (s, c) = (robot_pose.theta + bearing_rad).sin_cos();
-    let rotation = Matrix2::new(c, -s, s, c);
-    let polar = Matrix2::new(along * along, 0.0, 0.0, across * across);
-    Ok(rotation * polar * rotation.transpose())
-}
-
 /// Why a landmark map could not be built.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum LandmarkError {
     /// A setting is outside its range.
     #[error("landmarks: {0}")]
     Config(#[from] OutOfRange),
-}
-
-/// Why a sighting was not stored.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
-pub enum SightingError {
-    /// The frame's time is not a finite number.
-    #[error("the frame's time is not a finite number")]
-    Time,
-    /// The position is not finite, or absurdly far away.
-    #[error("the position is not finite or lies more than {MAX_COORDINATE_M} m from the origin")]
-    Position,
-    /// The covariance is not a usable one.
-    #[error(
-        "the covariance is not symmetric positive definite with stds of 0.1 mm…10 m at most \
-         {MAX_STD_RATIO} times apart"
-    )]
-    Covariance,
-    /// The tag is not in the family.
-    #[error("tag ID {0} is not in tag36h11 (0…586)")]
-    TagId(u32),
-    /// [`sighting_covariance`] was given a range or bearing it cannot use.
-    #[error("range and bearing must be finite, the range 0…{MAX_RANGE_M} m")]
-    RangeBearing,
-    /// The sighting would start a new landmark and the map holds its most.
-    #[error("the map already holds its {0} landmarks")]
-    Full(usize),
 }
 
 /// What became of one sighting. The ids are those of the moment: a merge at the end of the
@@ -325,257 +190,6 @@ pub struct Landmark {
     pub last_seen_s: f64,
     /// Seen enough to be reported; once confirmed, always confirmed.
     pub confirmed: bool,
-}
-
-/// A sighting's position and covariance, checked.
-#[derive(Debug, Clone, Copy)]
-struct Measurement {
-    z: Vector2<f64>,
-    r: Matrix2<f64>,
-    r_inv: Matrix2<f64>,
-}
-
-impl Measurement {
-    fn new(position: Point2, covariance: &Matrix2<f64>) -> Result<Self, SightingError> {
-        // False for NaN as well.
-        let inside = |v: f64| v.abs() <= MAX_COORDINATE_M;
-        if !(inside(position.x) && inside(position.y)) {
-            return Err(SightingError::Position);
-        }
-        let c = covariance;
-        let scale = c[(0, 0)].abs().max(c[(1, 1)].abs());
-        if !(c.iter().all(|v| v.is_finite()) && (c[(0, 1)] - c[(1, 0)]).abs() <= 1e-6 * scale) {
-            return Err(SightingError::Covariance);
-        }
-        let r = (c + c.transpose()) * 0.5;
-        let (low, high) = eigenvalues(&r);
-        let (min, max) = SIGHTING_STD_M;
-        if !(low >= min * min && high <= max * max && high <= MAX_STD_RATIO.powi(2) * low) {
-            return Err(SightingError::Covariance);
-        }
-        Ok(Measurement {
-            z: Vector2::new(position.x, position.y),
-            r,
-            r_inv: inverse_spd(&r),
-        })
-    }
-}
-
-/// The eigenvalues of a symmetric 2 × 2 matrix, smallest first.
-fn eigenvalues(m: &Matrix2<f64>) -> (f64, f64) {
-    let mean = 0.5 * (m[(0, 0)] + m[(1, 1)]);
-    let half_gap = (0.5 * (m[(0, 0)] - m[(1, 1)])).hypot(m[(0, 1)]);
-    (mean - half_gap, mean + half_gap)
-}
-
-/// The inverse of a symmetric positive definite 2 × 2 matrix. Everything inverted here is a sum
-/// of checked covariances, or of their inverses, whose condition number is at most 10⁶, so the
-/// determinant is positive in floating point too.
-fn inverse_spd(m: &Matrix2<f64>) -> Matrix2<f64> {
-    let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
-    Matrix2::new(m[(1, 1)], -m[(0, 1)], -m[(1, 0)], m[(0, 0)]) / det
-}
-
-/// The squared Mahalanobis distance of `delta`, between two estimates whose covariances sum to
-/// `sum`, when it passes the gate.
-fn gate(delta: &Vector2<f64>, sum: &Matrix2<f64>, config: &LandmarkConfig) -> Option<f64> {
-    let d2 = delta.dot(&(inverse_spd(sum) * delta));
-    (d2 <= config.gate_chi2 || delta.norm() <= config.gate_floor_m).then_some(d2)
-}
-
-/// The clear majority of a crate's colour votes, if there is one.
-fn majority(votes: &[u32; 4], config: &LandmarkConfig) -> Option<ConeColour> {
-    // In u64, so that no count can overflow.
-    let total: u64 = votes.iter().map(|&v| u64::from(v)).sum();
-    let (best, &count) = votes.iter().enumerate().max_by_key(|&(_, v)| *v)?;
-    let clear = count >= config.min_colour_votes
-        && 2 * u64::from(count) > total
-        && f64::from(count) >= config.min_colour_share * total as f64;
-    clear.then_some(COLOURS[best])
-}
-
-/// One hypothesis of where a landmark is: the sightings fused into it and what they said.
-#[derive(Debug, Clone)]
-struct Track {
-    information: Matrix2<f64>,
-    information_mean: Vector2<f64>,
-    mean: Vector2<f64>,
-    covariance: Matrix2<f64>,
-    sightings: u32,
-    frames: u32,
-    last_frame: u64,
-    first_seen_s: f64,
-    last_seen_s: f64,
-    /// Frames that saw a cone on it, by colour (in the order of [`COLOURS`]).
-    votes: [u32; 4],
-    last_vote_frame: Option<u64>,
-}
-
-impl Track {
-    fn new(frame: u64, time_s: f64, m: &Measurement, cone: Option<ConeColour>) -> Self {
-        let mut track = Track {
-            information: m.r_inv,
-            information_mean: m.r_inv * m.z,
-            mean: m.z,
-            covariance: m.r,
-            sightings: 1,
-            frames: 1,
-            last_frame: frame,
-            first_seen_s: time_s,
-            last_seen_s: time_s,
-            votes: [0; 4],
-            last_vote_frame: None,
-        };
-        track.vote(frame, cone);
-        track
-    }
-
-    /// The squared Mahalanobis distance of `m` when the gate takes it.
-    fn gate(&self, m: &Measurement, config: &LandmarkConfig) -> Option<f64> {
-        gate(&(m.z - self.mean), &(self.covariance + m.r), config)
-    }
-
-    fn fuse(&mut self, frame: u64, time_s: f64, m: &Measurement, cone: Option<ConeColour>) {
-        self.information += m.r_inv;
-        self.information_mean += m.r_inv * m.z;
-        self.settle();
-        self.sightings = self.sightings.saturating_add(1);
-        // A frame is one look, however many of its sightings land here.
-        if frame != self.last_frame {
-            self.frames = self.frames.saturating_add(1);
-            self.last_frame = frame;
-        }
-        self.first_seen_s = self.first_seen_s.min(time_s);
-        self.last_seen_s = self.last_seen_s.max(time_s);
-        self.vote(frame, cone);
-    }
-
-    /// Takes in another track of the same object. Its frames may be the same as this one's, so
-    /// the distinct frames are counted low: the larger of the two.
-    fn absorb(&mut self, other: &Track) {
-        self.information += other.information;
-        self.information_mean += other.information_mean;
-        self.settle();
-        self.sightings = self.sightings.saturating_add(other.sightings);
-        self.frames = self.frames.max(other.frames);
-        self.last_frame = self.last_frame.max(other.last_frame);
-        self.first_seen_s = self.first_seen_s.min(other.first_seen_s);
-        self.last_seen_s = self.last_seen_s.max(other.last_seen_s);
-        for (v, o) in self.votes.iter_mut().zip(other.votes) {
-            *v = v.saturating_add(o);
-        }
-        self.last_vote_frame = self.last_vote_frame.max(other.last_vote_frame);
-    }
-
-    /// The mean and covariance from the information.
-    fn settle(&mut self) {
-        self.covariance = inverse_spd(&self.information);
-        self.mean = self.covariance * self.information_mean;
-    }
-
-    /// One vote per frame, so a frame with both faces in view does not count twice.
-    fn vote(&mut self, frame: u64, cone: Option<ConeColour>) {
-        let Some(colour) = cone else { return };
-        if self.last_vote_frame != Some(frame) {
-            let index = match colour {
-                ConeColour::Red => 0,
-                ConeColour::Green => 1,
-                ConeColour::Blue => 2,
-                ConeColour::Yellow => 3,
-            };
-            self.votes[index] = self.votes[index].saturating_add(1);
-            self.last_vote_frame = Some(frame);
-        }
-    }
-
-    fn std_m(&self) -> f64 {
-        eigenvalues(&self.covariance).1.max(0.0).sqrt()
-    }
-}
-
-/// What a stored landmark is: a crate by its tag IDs (sorted, at most 2), a cone by colour.
-#[derive(Debug, Clone, PartialEq)]
-enum Identity {
-    Crate(Vec<u32>),
-    Cone(ConeColour),
-}
-
-/// A stored landmark.
-#[derive(Debug, Clone)]
-struct Entry {
-    identity: Identity,
-    track: Track,
-    /// A tentative crate's refused sightings that agree with each other.
-    challenger: Option<Track>,
-    /// Sightings associated with it, fused or not.
-    associated: u32,
-    last_seen_s: f64,
-    confirmed: bool,
-}
-
-impl Entry {
-    fn outliers(&self) -> u32 {
-        self.associated.saturating_sub(self.track.sightings)
-    }
-
-    fn fuse(&mut self, frame: u64, time_s: f64, m: &Measurement, cone: Option<ConeColour>) {
-        self.associated = self.associated.saturating_add(1);
-        self.last_seen_s = self.last_seen_s.max(time_s);
-        self.track.fuse(frame, time_s, m, cone);
-    }
-
-    /// A sighting of this crate's tag that its gate refused.
-    fn refuse(
-        &mut self,
-        frame: u64,
-        time_s: f64,
-        m: &Measurement,
-        cone: Option<ConeColour>,
-        config: &LandmarkConfig,
-    ) {
-        self.associated = self.associated.saturating_add(1);
-        self.last_seen_s = self.last_seen_s.max(time_s);
-        if self.confirmed {
-            return;
-        }
-        match &mut self.challenger {
-            Some(c) if c.gate(m, config).is_some() => {
-                c.fuse(frame, time_s, m, cone);
-            }
-            // Disagreeing with an established challenger: a stray, dropped.
-            Some(c) if c.sightings > 1 => {}
-            _ => self.challenger = Some(Track::new(frame, time_s, m, cone)),
-        }
-        if let Some(c) = self.challenger.take() {
-            self.challenger = Some(if c.sightings > self.track.sightings {
-                std::mem::replace(&mut self.track, c)
-            } else {
-                c
-            });
-        }
-    }
-
-    fn meets_confirmation(&self, config: &LandmarkConfig) -> bool {
-        let t = &self.track;
-        t.sightings >= config.min_sightings
-            && t.frames >= config.min_frames
-            && t.last_seen_s - t.first_seen_s >= config.min_span_s
-            && t.std_m() <= config.max_std_m
-            && f64::from(self.outliers()) <= config.max_outlier_ratio * f64::from(self.associated)
-    }
-
-    fn absorb(&mut self, other: Entry) {
-        self.track.absorb(&other.track);
-        self.challenger = None;
-        self.associated = self.associated.saturating_add(other.associated);
-        self.last_seen_s = self.last_seen_s.max(other.last_seen_s);
-        self.confirmed |= other.confirmed;
-        if let (Identity::Crate(ids), Identity::Crate(more)) = (&mut self.identity, other.identity)
-        {
-            ids.extend(more);
-            ids.sort_unstable();
-        }
-    }
 }
 
 /// Crates and cones from the sightings of many frames; see the module's documentation.

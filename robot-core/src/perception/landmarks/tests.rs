@@ -1,7 +1,8 @@
 //! The landmark map's rules, each on simulated sightings.
 
 use super::*;
-use crate::geometry::wrap_angle;
+use crate::geometry::{wrap_angle, Pose2};
+use nalgebra::Matrix2;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
@@ -567,31 +568,6 @@ fn outliers_of_a_confirmed_crate_are_counted_not_fused() {
     );
     assert!(after.confirmed && map.landmarks().len() == 1);
     assert_eq!(map.stats().outliers, 7);
-}
-
-#[test]
-fn a_sightings_covariance_grows_with_range_along_the_line_of_sight() {
-    let noise = SightingNoiseConfig::default();
-    let facing_y = Pose2::new(3.0, -1.0, FRAC_PI_2);
-    let at = |range, bearing| sighting_covariance(range, bearing, facing_y, &noise).expect("valid");
-    let (near, far) = (at(0.5, 0.0), at(2.0, 0.0));
-    // Along y: 0.5 cm + 1 cm × 2²; across: 0.5 cm + 1 cm × 2.
-    assert!(
-        (far[(1, 1)].sqrt() - 0.045).abs() < 1e-12 && (far[(0, 0)].sqrt() - 0.025).abs() < 1e-12
-    );
-    assert!(far[(0, 1)].abs() < 1e-15 && near[(1, 1)] < far[(1, 1)]);
-    let sideways = at(2.0, -FRAC_PI_2);
-    assert!((sideways[(0, 0)].sqrt() - 0.045).abs() < 1e-12);
-    assert!(Measurement::new(Point2::new(1.0, 1.0), &at(1.5, 0.3)).is_ok());
-    for (range, bearing) in [
-        (f64::NAN, 0.0),
-        (-1.0, 0.0),
-        (1.0, f64::INFINITY),
-        (1e3, 0.0),
-    ] {
-        let refused = sighting_covariance(range, bearing, facing_y, &noise);
-        assert_eq!(refused, Err(SightingError::RangeBearing));
-    }
 }
 
 #[test]
