@@ -16,6 +16,7 @@ pub mod logs;
 pub mod mapping;
 pub mod perception;
 pub mod planning;
+pub mod robot;
 pub mod scan;
 pub mod sim;
 pub mod slam;
