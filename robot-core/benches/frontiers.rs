@@ -42,7 +42,7 @@ fn time_ms(mut f: impl FnMut()) -> Summary {
 fn main() {
     let (map, robot) = half_known_maze();
     let config = FrontierConfig {
-        robot_radius_m: 0.18,
+        clearance_m: 0.18,
         ..FrontierConfig::default()
     };
     let found = find_frontiers(&map, robot, &config);
@@ -54,11 +54,7 @@ fn main() {
         black_box(find_frontiers(black_box(&map), robot, &config));
     });
     let distances = time_ms(|| {
-        black_box(path_distances(
-            black_box(&map),
-            robot,
-            config.robot_radius_m,
-        ));
+        black_box(path_distances(black_box(&map), robot, config.clearance_m));
     });
     println!(
         "frontier detection, 200 × 200 map, maze half known ({} frontiers): median {:.2} ms (max {:.2}); of it path distances {:.2} ms, the frontier scan {:.2} ms",

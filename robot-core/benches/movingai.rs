@@ -28,7 +28,12 @@ fn mismatch(length: f64, s: &Scenario) -> bool {
 }
 
 fn botlab(grid: &OccupancyGrid, scenarios: &[Scenario]) -> Row {
-    let mut planner = Planner::new(grid, movingai::benchmark_config()).expect("valid config");
+    let mut planner = Planner::new(
+        grid,
+        &movingai::benchmark_robot(),
+        movingai::benchmark_config(),
+    )
+    .expect("valid config");
     let (mut times, mut mismatches) = (Vec::new(), 0);
     for _ in 0..REPEATS {
         for s in scenarios {

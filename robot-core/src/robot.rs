@@ -71,25 +71,15 @@ impl RobotGeometry {
 }
 
 /// Where the lidar sits on the robot: its centre of rotation and the direction of its zero
-/// angle.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// angle. By default at the centre, facing forward: the MBot Classic's lidar, where SLAM takes
+/// scans to be measured from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LidarMount {
     /// `[x forward, y left]` from the robot's centre of rotation, m.
     pub position_m: [f64; 2],
     /// Its zero angle, counter-clockwise from the robot's forward direction, rad.
     pub yaw_rad: f64,
-}
-
-impl Default for LidarMount {
-    /// At the centre, facing forward: the MBot Classic's lidar, where SLAM takes scans to be
-    /// measured from.
-    fn default() -> Self {
-        LidarMount {
-            position_m: [0.0, 0.0],
-            yaw_rad: 0.0,
-        }
-    }
 }
 
 impl LidarMount {

@@ -4,6 +4,7 @@
 use robot_core::grid::OccupancyGrid;
 use robot_core::planning::course_suite::{self, COURSE_ROBOT_RADIUS_M};
 use robot_core::planning::{movingai, Planner, PlannerConfig, SearchKernel};
+use robot_core::robot::RobotGeometry;
 
 mod common;
 
@@ -38,7 +39,8 @@ fn run_suite(config: PlannerConfig) {
         let grid = OccupancyGrid::from_map_str(&read(&format!("astar/{name}.map"))).expect("map");
         let cases =
             course_suite::parse_poses(&read(&format!("astar/{name}_poses.txt"))).expect("poses");
-        let mut planner = Planner::new(&grid, config.clone()).expect("config");
+        let mut planner =
+            Planner::new(&grid, &RobotGeometry::default(), config.clone()).expect("config");
         for (i, case) in cases.iter().enumerate() {
             let path = planner.plan(case.start, case.goal);
             let waypoints = path
@@ -92,7 +94,9 @@ fn movingai_scenarios_get_their_optimal_length() {
         let scenarios =
             movingai::parse_scenarios(&read(&format!("movingai/{name}.map.scen")), &grid)
                 .expect("scen");
-        let mut planner = Planner::new(&grid, movingai::benchmark_config()).expect("config");
+        let point = movingai::benchmark_robot();
+        let mut planner =
+            Planner::new(&grid, &point, movingai::benchmark_config()).expect("config");
         for (i, s) in scenarios.iter().enumerate() {
             let path = planner
                 .plan(s.start_point(&grid), s.goal_point(&grid))
@@ -114,9 +118,11 @@ fn jump_point_search_agrees_with_astar_on_den312d() {
     let grid = movingai::parse_map(&read("movingai/den312d.map")).expect("map");
     let scenarios =
         movingai::parse_scenarios(&read("movingai/den312d.map.scen"), &grid).expect("scen");
-    let mut jps = Planner::new(&grid, movingai::benchmark_config()).expect("config");
+    let point = movingai::benchmark_robot();
+    let mut jps = Planner::new(&grid, &point, movingai::benchmark_config()).expect("config");
     let mut astar = Planner::new(
         &grid,
+        &point,
         PlannerConfig {
             search: SearchKernel::AStar,
             ..movingai::benchmark_config()

@@ -1,14 +1,18 @@
-//! The robot's configuration file (TOML): firmware settings (geometry, calibration, gains,
-//! watchdogs), the runtime's (SLAM, navigation, control) and the simulator's. Every section
-//! and field is optional; missing ones take the MBot Classic defaults. Gains changed through
+//! The robot's configuration file (TOML): the robot's body, firmware settings (wheels,
+//! calibration, gains, watchdogs), the runtime's (SLAM, navigation, control) and the
+//! simulator's. Every section and field is optional; missing ones take the MBot Classic
+//! defaults. Gains changed through
 //! the API are written back into the user's file: only the values that changed, in place, so
 //! that its comments and layout stay as the user wrote them.
 
 use crate::files::{read_text, write_atomically, FileError};
 use crate::runtime::{InvalidSetting, RuntimeConfig};
+use mbot_firmware::bounds::OutOfRange;
+use mbot_firmware::odometry::Kinematics;
 use mbot_firmware::FirmwareConfig;
 use robot_core::camera::CameraMount;
 use robot_core::perception::pipeline::PerceptionConfig;
+use robot_core::robot::{LidarMount, RobotGeometry};
 use robot_core::sim::camera_view::CameraViewConfig;
 use robot_core::sim::SimConfig;
 use serde::{Deserialize, Serialize};
@@ -20,8 +24,11 @@ use toml_edit::{ArrayOfTables, DocumentMut, InlineTable, Item, Table, TableLike}
 
 /// The whole file.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+#[serde(from = "FileConfig")]
 pub struct RobotConfig {
+    /// The robot's size and its lidar; with the firmware's wheels and the camera's mount, its
+    /// [`geometry`](Self::geometry).
+    pub robot: BodySettings,
     /// The Pico's settings.
     pub firmware: FirmwareConfig,
     /// The Pi's autonomy.
@@ -34,6 +41,80 @@ pub struct RobotConfig {
     pub perception: PerceptionConfig,
 }
 
+/// The file as it is written: a [`RobotConfig`] whose runtime has not yet been told of the
+/// robot.
+#[derive(Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct FileConfig {
+    robot: BodySettings,
+    firmware: FirmwareConfig,
+    runtime: RuntimeConfig,
+    sim: SimConfig,
+    camera: CameraSettings,
+    perception: PerceptionConfig,
+}
+
+impl From<FileConfig> for RobotConfig {
+    /// Whatever reads a file tells the runtime of the file's robot.
+    fn from(file: FileConfig) -> Self {
+        let mut config = RobotConfig {
+            robot: file.robot,
+            firmware: file.firmware,
+            runtime: file.runtime,
+            sim: file.sim,
+            camera: file.camera,
+            perception: file.perception,
+        };
+        config.runtime.set_robot(&config.geometry());
+        config
+    }
+}
+
+/// The `[robot]` table: what of the robot's geometry the rest of the file does not say. The
+/// wheels are the firmware's (`firmware.kinematics`) and the camera's mount is `camera.mount`,
+/// so each is said once.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BodySettings {
+    /// The disc about the centre of rotation that holds the whole robot, m.
+    pub radius_m: f64,
+    /// The outline, `[x forward, y left]` corners in order, m; empty for the disc itself.
+    pub footprint_m: Vec<[f64; 2]>,
+    /// Where the lidar sits.
+    pub lidar: LidarMount,
+}
+
+impl Default for BodySettings {
+    fn default() -> Self {
+        let mbot = RobotGeometry::default();
+        BodySettings {
+            radius_m: mbot.radius_m,
+            footprint_m: mbot.footprint_m,
+            lidar: mbot.lidar,
+        }
+    }
+}
+
+impl BodySettings {
+    /// The geometry of this body on `wheels`, with the camera at `camera`.
+    fn geometry(&self, wheels: &Kinematics, camera: CameraMount) -> RobotGeometry {
+        RobotGeometry {
+            radius_m: self.radius_m,
+            footprint_m: self.footprint_m.clone(),
+            wheel_base_m: 2.0 * f64::from(wheels.base_radius_m),
+            wheel_radius_m: f64::from(wheels.wheel_radius_m),
+            lidar: self.lidar,
+            camera,
+        }
+    }
+
+    /// Its fields as the robot's geometry checks them.
+    pub fn validate(&self) -> Result<(), OutOfRange> {
+        self.geometry(&Kinematics::default(), CameraMount::default())
+            .validate()
+    }
+}
+
 /// The camera on the robot. Its intrinsics are in a camera file of their own
 /// (`serve --camera-file`), written by `botlab camera-calibrate`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -43,6 +124,52 @@ pub struct CameraSettings {
     pub mount: CameraMount,
     /// What the simulated camera's frames look like: rate, noise, blur, exposure.
     pub sim: CameraViewConfig,
+}
+
+/// Fields an older botlab read that this one reads elsewhere, and where.
+const MOVED: [(&str, &str); 2] = [
+    (
+        "runtime.navigation.planner.robot_radius_m",
+        "the robot's radius is `robot.radius_m`, and what the planner keeps from walls beyond \
+         it is `runtime.navigation.planner.margin_m` (0.18 m was `radius_m = 0.1` with \
+         `margin_m = 0.08`)",
+    ),
+    (
+        "runtime.exploration.frontiers.robot_radius_m",
+        "exploration reaches what navigation reaches, with `robot.radius_m` and \
+         `runtime.navigation.planner.margin_m`",
+    ),
+];
+
+/// A field that has moved, where the file gives it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{field}` has moved: {hint}")]
+pub struct MovedField {
+    /// Its old path.
+    pub field: &'static str,
+    /// What to write instead.
+    pub hint: &'static str,
+    /// Where its key is in the text.
+    span: Option<Range<usize>>,
+}
+
+/// The first field of [`MOVED`] that `text` gives. A text that is not TOML has none: the
+/// parser says what is wrong with it.
+fn moved_field(text: &str) -> Result<(), MovedField> {
+    let Ok(document) = toml_edit::Document::parse(text) else {
+        return Ok(());
+    };
+    'fields: for (field, hint) in MOVED {
+        let (mut item, mut span) = (document.as_item(), None);
+        for key in field.split('.') {
+            let Some((k, inner)) = item.as_table_like().and_then(|t| t.get_key_value(key)) else {
+                continue 'fields;
+            };
+            (item, span) = (inner, k.span());
+        }
+        return Err(MovedField { field, hint, span });
+    }
+    Ok(())
 }
 
 /// A configuration file that cannot be read, or a configuration that cannot be saved.
@@ -136,33 +263,49 @@ impl RobotConfig {
                 path: path.to_path_buf(),
             });
         }
-        Self::parse(&text).map_err(|e| match e.downcast_ref::<toml::de::Error>() {
-            Some(e) => invalid(path, &text, e.span(), e.message()),
-            None => invalid(path, &text, None, &format!("{e:#}")),
+        Self::parse(&text).map_err(|e| {
+            if let Some(e) = e.downcast_ref::<toml::de::Error>() {
+                invalid(path, &text, e.span(), e.message())
+            } else if let Some(moved) = e.downcast_ref::<MovedField>() {
+                invalid(path, &text, moved.span.clone(), &moved.to_string())
+            } else {
+                invalid(path, &text, None, &format!("{e:#}"))
+            }
         })
     }
 
     /// Parses and checks a configuration file's text.
     pub fn parse(text: &str) -> anyhow::Result<Self> {
+        moved_field(text)?;
         let config: RobotConfig = toml::from_str(text)?;
         config.validate()?;
         Ok(config)
     }
 
+    /// The robot's geometry: `[robot]` on the firmware's wheels, with the camera's mount. The
+    /// one the planner, the explorer and the simulator are given.
+    pub fn geometry(&self) -> RobotGeometry {
+        self.robot
+            .geometry(&self.firmware.kinematics, self.camera.mount)
+    }
+
     /// Every field against its documented range (docs/config.md), named by its path in the
     /// file: checked at start and on every change, so the robot never runs on a typo.
     pub fn validate(&self) -> Result<(), InvalidSetting> {
+        self.robot
+            .validate()
+            .map_err(|e| InvalidSetting::from(e.within("robot")))?;
         self.firmware
             .validate()
             .map_err(|e| InvalidSetting::from(e.within("firmware")))?;
-        self.runtime.validate().map_err(|e| e.within("runtime"))?;
-        self.sim
-            .validate()
-            .map_err(|e| InvalidSetting::from(e.within("sim")))?;
         self.camera
             .mount
             .validate()
             .map_err(|e| InvalidSetting::from(e.within("camera.mount")))?;
+        self.runtime.validate().map_err(|e| e.within("runtime"))?;
+        self.sim
+            .validate()
+            .map_err(|e| InvalidSetting::from(e.within("sim")))?;
         self.camera
             .sim
             .validate()
@@ -488,6 +631,72 @@ mod tests {
                 "{text}: {err}"
             );
         }
+    }
+
+    #[test]
+    fn the_default_robot_is_the_mbot_classic_and_the_runtime_knows_it() {
+        let config = RobotConfig::default();
+        assert_eq!(config.geometry(), RobotGeometry::default());
+        assert_eq!(config.runtime.navigation.robot, RobotGeometry::default());
+        let clearance_m = config.runtime.exploration.frontiers.clearance_m;
+        assert!((clearance_m - 0.18).abs() < 1e-12, "{clearance_m}");
+    }
+
+    #[test]
+    fn the_files_robot_reaches_navigation_exploration_and_the_geometry() {
+        let config = RobotConfig::parse(
+            "[robot]\nradius_m = 0.12\n\
+             [robot.lidar]\nposition_m = [0.02, 0.0]\n\
+             [firmware.kinematics]\nbase_radius_m = 0.09\n\
+             [runtime.navigation.planner]\nmargin_m = 0.05\nmin_clearance_m = 0.18\n",
+        )
+        .expect("valid");
+        let geometry = config.geometry();
+        assert_eq!(geometry.radius_m, 0.12);
+        assert_eq!(geometry.lidar.position_m, [0.02, 0.0]);
+        assert_eq!(geometry.wheel_base_m, 2.0 * f64::from(0.09f32));
+        assert_eq!(geometry.camera, config.camera.mount);
+        assert_eq!(config.runtime.navigation.robot, geometry);
+        let clearance_m = config.runtime.exploration.frontiers.clearance_m;
+        assert!((clearance_m - 0.17).abs() < 1e-12, "{clearance_m}");
+    }
+
+    #[test]
+    fn a_moved_field_is_refused_naming_it_its_line_and_where_it_went() {
+        let dir = temp_dir("moved");
+        for (text, field, at, instead) in [
+            (
+                "# tuned\n[runtime.navigation.planner]\nrobot_radius_m = 0.2\n",
+                "runtime.navigation.planner.robot_radius_m",
+                "line 3, column 1",
+                "runtime.navigation.planner.margin_m",
+            ),
+            (
+                "[runtime]\nexploration.frontiers.robot_radius_m = 0.2\n",
+                "runtime.exploration.frontiers.robot_radius_m",
+                "line 2, column 23",
+                "robot.radius_m",
+            ),
+        ] {
+            let path = dir.join("robot.toml");
+            std::fs::write(&path, text).expect("write");
+            let err = format!("{:#}", RobotConfig::load(&path).expect_err(field));
+            assert!(
+                err.contains(&format!("{}, {at}", path.display()))
+                    && err.contains(&format!("`{field}` has moved"))
+                    && err.contains(instead),
+                "{err}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_footprint_outside_the_robots_radius_is_refused_naming_its_field() {
+        let err = RobotConfig::parse("[robot]\nfootprint_m = [[0.2, 0], [0, 0.05], [0, -0.05]]\n")
+            .expect_err("a corner 0.2 m out")
+            .to_string();
+        assert!(err.starts_with("robot.footprint_m = 0.2 "), "{err}");
     }
 
     /// Every field of the file, as `section.field` paths.

@@ -1,10 +1,12 @@
 //! Frontiers: unknown cells next to known-free ones, clustered 8-connected, each costed by the
 //! length of the path the robot would drive to reach it — not the straight line — on the free
-//! cells that keep its radius from obstacles. Frontiers it cannot reach are left out.
+//! cells that keep the navigator's clearance from obstacles. Frontiers it cannot reach are left
+//! out.
 
 use crate::geometry::Point2;
 use crate::grid::{is_free, Cell, OccupancyGrid, NEIGHBOURS_8};
 use crate::planning::ObstacleDistanceGrid;
+use crate::robot::RobotGeometry;
 use mbot_firmware::bounds::{check, OutOfRange};
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
@@ -14,8 +16,11 @@ use std::collections::BinaryHeap;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FrontierConfig {
-    /// The robot's radius: cells closer than this to an obstacle cannot be driven through, m.
-    pub robot_radius_m: f64,
+    /// Cells this close to an obstacle, or closer, cannot be driven through, m: the navigator's
+    /// clearance (the robot's radius and its planner's margin). Not read from a file: whoever
+    /// pairs the explorer with a navigator sets it, so that both agree on what is reachable.
+    #[serde(skip)]
+    pub clearance_m: f64,
     /// Clusters shorter than this (cells × resolution) are noise, not frontiers, m.
     pub min_size_m: f64,
     /// How much a metre of frontier is worth against a metre of driving, when choosing.
@@ -31,7 +36,7 @@ pub struct FrontierConfig {
 impl Default for FrontierConfig {
     fn default() -> Self {
         FrontierConfig {
-            robot_radius_m: 0.1,
+            clearance_m: RobotGeometry::default().radius_m,
             min_size_m: 0.15,
             size_gain: 0.5,
             cost: FrontierCost::PathDistance,
@@ -76,7 +81,7 @@ pub struct Frontier {
 pub struct Detection {
     /// Reachable frontiers, cheapest first.
     pub frontiers: Vec<Frontier>,
-    /// Clusters big enough but not reachable with the robot's radius.
+    /// Clusters big enough but not reachable with the clearance.
     pub unreachable: usize,
     /// Clusters below the minimum size.
     pub too_small: usize,
@@ -102,14 +107,14 @@ impl PartialOrd for Open {
     }
 }
 
-/// Path distances (m) from `start` over traversable cells: known free and farther than the
-/// radius from obstacles (the planner's rule). The start itself is always a source, so a robot the map shows a little too
-/// close to a wall can still get out.
-pub fn path_distances(grid: &OccupancyGrid, start: Point2, robot_radius_m: f64) -> Vec<f64> {
+/// Path distances (m) from `start` over traversable cells: known free and farther than
+/// `clearance_m` from obstacles (the planner's rule). The start itself is always a source, so a
+/// robot the map shows a little too close to a wall can still get out.
+pub fn path_distances(grid: &OccupancyGrid, start: Point2, clearance_m: f64) -> Vec<f64> {
     let distances = ObstacleDistanceGrid::exact(grid);
     let (w, h) = (grid.width() as i64, grid.height() as i64);
     let res = grid.resolution_m();
-    let traversable = |i: usize| is_free(grid.cells()[i]) && distances.at_index(i) > robot_radius_m;
+    let traversable = |i: usize| is_free(grid.cells()[i]) && distances.at_index(i) > clearance_m;
     let mut dist = vec![f64::INFINITY; grid.cells().len()];
     let Some(s) = grid.index(grid.cell_of(start)) else {
         return dist;
@@ -146,7 +151,7 @@ pub fn path_distances(grid: &OccupancyGrid, start: Point2, robot_radius_m: f64) 
 
 /// Finds the frontiers of `grid` reachable from `robot`, cheapest first.
 pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConfig) -> Detection {
-    let dist = path_distances(grid, robot, config.robot_radius_m);
+    let dist = path_distances(grid, robot, config.clearance_m);
     let (w, h) = (grid.width() as i64, grid.height() as i64);
     let cells = grid.cells();
     let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < w && y < h;
@@ -252,9 +257,10 @@ pub fn find_frontiers(grid: &OccupancyGrid, robot: Point2, config: &FrontierConf
 }
 
 impl FrontierConfig {
-    /// Robot radius 0…1 m, frontier size 0…10 m, size gain 0…100, goal reach 0…5 m.
+    /// Clearance 0…2 m (a radius and a margin of up to 1 m each), frontier size 0…10 m, size
+    /// gain 0…100, goal reach 0…5 m.
     pub fn validate(&self) -> Result<(), OutOfRange> {
-        check("robot_radius_m", self.robot_radius_m, 0.0, 1.0)?;
+        check("clearance_m", self.clearance_m, 0.0, 2.0)?;
         check("min_size_m", self.min_size_m, 0.0, 10.0)?;
         check("size_gain", self.size_gain, 0.0, 100.0)?;
         check("goal_reach_m", self.goal_reach_m, 0.0, 5.0)
@@ -337,7 +343,7 @@ pub(crate) mod tests {
         );
         let robot = Point2::new(0.75, 1.05);
         let narrow = FrontierConfig {
-            robot_radius_m: 0.05,
+            clearance_m: 0.05,
             ..Default::default()
         };
         let d = find_frontiers(&g, robot, &narrow);
@@ -378,7 +384,7 @@ pub(crate) mod tests {
         assert_eq!(d.unreachable, 1);
         // A thinner robot gets through.
         let thin = FrontierConfig {
-            robot_radius_m: 0.04,
+            clearance_m: 0.04,
             ..Default::default()
         };
         assert_eq!(
@@ -400,7 +406,7 @@ pub(crate) mod tests {
         rows.push("##############################");
         let g = grid(&rows, 0.05);
         let wide = FrontierConfig {
-            robot_radius_m: 0.13,
+            clearance_m: 0.13,
             ..Default::default()
         };
         let robot = Point2::new(0.3, 0.4);

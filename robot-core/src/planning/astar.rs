@@ -6,19 +6,22 @@ use super::distance::{DistanceTransform, ObstacleDistanceGrid};
 use super::search::{self, CostGrid, Query, Scratch, FORBIDDEN};
 use crate::geometry::Point2;
 use crate::grid::{Cell, OccupancyGrid, LOG_ODDS_UNKNOWN};
+use crate::robot::RobotGeometry;
 use mbot_firmware::bounds::{check, OutOfRange};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-/// Parameters of the planner.
+/// Parameters of the planner. The robot's own size is its geometry's, given beside them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlannerConfig {
-    /// Cells whose centre is this close to an obstacle's centre, or closer, are forbidden.
-    pub robot_radius_m: f64,
-    /// Below this distance the obstacle penalty stops growing (a little above the radius).
+    /// How much farther than the robot's radius paths keep from obstacles, m: room for the
+    /// errors of the map, the localisation and the follower. Cells whose centre is as close
+    /// as the radius and this margin to an obstacle's centre, or closer, are forbidden.
+    pub margin_m: f64,
+    /// Below this distance the obstacle penalty stops growing (a little above the clearance).
     pub min_clearance_m: f64,
-    /// Cells at least this far from obstacles carry no penalty (10 × the radius).
+    /// Cells at least this far from obstacles carry no penalty (10 × the MBot's radius).
     pub max_penalty_distance_m: f64,
     /// Add `max_penalty_distance_m / max(distance, min_clearance_m)` to the cost of entering a
     /// cell closer than `max_penalty_distance_m`. Costs count cell steps (1 or √2), so a
@@ -52,10 +55,11 @@ pub enum SearchKernel {
 }
 
 impl Default for PlannerConfig {
+    /// The MBot's own size, no margin.
     fn default() -> Self {
-        let robot_radius_m = 0.1;
+        let robot_radius_m = RobotGeometry::default().radius_m;
         Self {
-            robot_radius_m,
+            margin_m: 0.0,
             min_clearance_m: robot_radius_m * 1.05,
             max_penalty_distance_m: robot_radius_m * 10.0,
             obstacle_penalty: true,
@@ -75,14 +79,16 @@ impl Default for PlannerConfig {
 pub struct PlannerConfigError(#[from] OutOfRange);
 
 impl PlannerConfig {
-    /// A robot radius 0…1 m, a clearance from that radius to 2 m, a penalty distance
+    /// For `robot` (a radius of 0…1 m; 0 is the grid benchmarks' point): a margin 0…1 m, a
+    /// minimum clearance from the robot's radius and the margin to 2 m, a penalty distance
     /// 0.01…10 m and, if bounded, 1…10⁹ expansions.
-    pub fn validate(&self) -> Result<(), OutOfRange> {
-        check("robot_radius_m", self.robot_radius_m, 0.0, 1.0)?;
+    pub fn validate(&self, robot: &RobotGeometry) -> Result<(), OutOfRange> {
+        check("radius_m", robot.radius_m, 0.0, 1.0).map_err(|e| e.within("robot"))?;
+        check("margin_m", self.margin_m, 0.0, 1.0)?;
         check(
             "min_clearance_m",
             self.min_clearance_m,
-            self.robot_radius_m,
+            self.clearance_m(robot),
             2.0,
         )?;
         check(
@@ -95,6 +101,11 @@ impl PlannerConfig {
             check("max_expansions", n as f64, 1.0, 1e9)?;
         }
         Ok(())
+    }
+
+    /// How far from obstacles `robot` keeps with this margin, m.
+    pub fn clearance_m(&self, robot: &RobotGeometry) -> f64 {
+        robot.radius_m + self.margin_m
     }
 }
 
@@ -159,6 +170,8 @@ const NO_COMPONENT: u32 = 0;
 #[derive(Debug, Clone)]
 pub struct Planner {
     config: PlannerConfig,
+    /// The robot's radius and the margin, m.
+    clearance_m: f64,
     grid: OccupancyGrid,
     distances: ObstacleDistanceGrid,
     costs: CostGrid,
@@ -168,9 +181,14 @@ pub struct Planner {
 }
 
 impl Planner {
-    /// Prepares planning on `grid`.
-    pub fn new(grid: &OccupancyGrid, config: PlannerConfig) -> Result<Self, PlannerConfigError> {
-        config.validate()?;
+    /// Prepares planning for `robot` on `grid`.
+    pub fn new(
+        grid: &OccupancyGrid,
+        robot: &RobotGeometry,
+        config: PlannerConfig,
+    ) -> Result<Self, PlannerConfigError> {
+        config.validate(robot)?;
+        let clearance_m = config.clearance_m(robot);
         let distances = ObstacleDistanceGrid::new(grid, config.distance_transform);
         let costs = CostGrid::new(
             grid.width(),
@@ -178,12 +196,13 @@ impl Planner {
             grid.cells()
                 .iter()
                 .zip(distances.distances_m())
-                .map(|(&log_odds, &d)| cell_penalty(&config, log_odds, d)),
+                .map(|(&log_odds, &d)| cell_penalty(&config, clearance_m, log_odds, d)),
         );
         let components = label_components(&costs, config.allow_corner_cutting);
         Ok(Self {
             scratch: Scratch::new(costs.len()),
             config,
+            clearance_m,
             grid: grid.clone(),
             distances,
             costs,
@@ -194,6 +213,11 @@ impl Planner {
     /// The configuration in use.
     pub fn config(&self) -> &PlannerConfig {
         &self.config
+    }
+
+    /// How far from obstacle centres the robot keeps: its radius and the margin, m.
+    pub fn clearance_m(&self) -> f64 {
+        self.clearance_m
     }
 
     /// The grid planned on.
@@ -332,7 +356,7 @@ impl Planner {
         let mut least = clearance[0].min(clearance[1]);
         while candidate < waypoints.len() - 1 {
             least = least.min(clearance[candidate + 1]);
-            let wanted = (least - resolution_m).max(self.config.robot_radius_m);
+            let wanted = (least - resolution_m).max(self.clearance_m);
             if self.segment_clearance_m(waypoints[anchor], waypoints[candidate + 1]) <= wanted {
                 kept.push(waypoints[candidate]);
                 anchor = candidate;
@@ -344,10 +368,10 @@ impl Planner {
         kept
     }
 
-    /// Whether every point of the segment is farther than the robot radius from every
-    /// obstacle centre and lies on traversable cells.
+    /// Whether every point of the segment is farther than the clearance from every obstacle
+    /// centre and lies on traversable cells.
     pub fn segment_is_clear(&self, a: Point2, b: Point2) -> bool {
-        self.segment_clearance_m(a, b) > self.config.robot_radius_m
+        self.segment_clearance_m(a, b) > self.clearance_m
     }
 
     /// A lower bound on the distance from the segment to the nearest obstacle centre; 0 if it
@@ -412,12 +436,10 @@ fn label_components(costs: &CostGrid, corner_cutting: bool) -> Vec<u32> {
     labels
 }
 
-/// The entry penalty of a cell; forbidden when its true distance may be within the radius.
-fn cell_penalty(config: &PlannerConfig, log_odds: i8, distance_m: f64) -> f32 {
+/// The entry penalty of a cell; forbidden when its true distance may be within the clearance.
+fn cell_penalty(config: &PlannerConfig, clearance_m: f64, log_odds: i8, distance_m: f64) -> f32 {
     let safe_distance_m = distance_m * config.distance_transform.lower_bound_factor();
-    if safe_distance_m <= config.robot_radius_m
-        || (!config.allow_unknown && log_odds == LOG_ODDS_UNKNOWN)
-    {
+    if safe_distance_m <= clearance_m || (!config.allow_unknown && log_odds == LOG_ODDS_UNKNOWN) {
         FORBIDDEN
     } else if config.obstacle_penalty && distance_m < config.max_penalty_distance_m {
         // Capped below +∞, which means forbidden.
@@ -451,9 +473,21 @@ mod tests {
             .expect("valid drawing")
     }
 
+    /// A robot of this radius.
+    fn robot(radius_m: f64) -> RobotGeometry {
+        RobotGeometry {
+            radius_m,
+            ..RobotGeometry::default()
+        }
+    }
+
+    /// A point robot.
+    fn point() -> RobotGeometry {
+        robot(0.0)
+    }
+
     fn point_config() -> PlannerConfig {
         PlannerConfig {
-            robot_radius_m: 0.0,
             min_clearance_m: 0.0,
             obstacle_penalty: false,
             ..PlannerConfig::default()
@@ -477,7 +511,7 @@ mod tests {
             ],
             1.0,
         );
-        let mut planner = Planner::new(&grid, point_config()).expect("config");
+        let mut planner = Planner::new(&grid, &point(), point_config()).expect("config");
         let path = planner.plan(at(1.5, 2.5), at(8.5, 2.5)).expect("path");
         for p in &path.waypoints {
             assert!(!crate::grid::is_occupied(
@@ -493,7 +527,7 @@ mod tests {
     #[test]
     fn each_failure_has_its_reason() {
         let grid = draw(&["....#....", "....#....", "....#...."], 1.0);
-        let mut planner = Planner::new(&grid, point_config()).expect("config");
+        let mut planner = Planner::new(&grid, &point(), point_config()).expect("config");
         assert_eq!(
             planner.plan(at(-0.1, 1.0), at(1.0, 1.0)),
             Err(PlanError::StartOutsideMap)
@@ -541,12 +575,11 @@ mod tests {
             0.1,
         );
         let config = PlannerConfig {
-            robot_radius_m: 0.2,
             min_clearance_m: 0.2,
             obstacle_penalty: false,
             ..PlannerConfig::default()
         };
-        let planner = Planner::new(&grid, config).expect("config");
+        let planner = Planner::new(&grid, &robot(0.2), config).expect("config");
         let (start, goal) = (at(0.15, 0.35), at(0.95, 0.35));
         assert!(!planner.is_traversable(start));
         let exit = planner.nearest_exit(start, goal, 0.3).expect("an exit");
@@ -572,28 +605,29 @@ mod tests {
         let grid = draw(&rows, 0.1);
         let start = at(0.25, 0.55);
         let goal = at(1.85, 0.55);
-        let mut point = Planner::new(&grid, point_config()).expect("config");
+        let mut point = Planner::new(&grid, &point(), point_config()).expect("config");
         assert!(point.plan(start, goal).is_ok());
-        let mut robot = Planner::new(
+        let mut round = Planner::new(
             &grid,
+            &robot(0.1),
             PlannerConfig {
-                robot_radius_m: 0.1,
                 min_clearance_m: 0.1,
                 ..point_config()
             },
         )
         .expect("config");
-        assert_eq!(robot.plan(start, goal), Err(PlanError::Unreachable));
+        assert_eq!(round.plan(start, goal), Err(PlanError::Unreachable));
     }
 
     #[test]
     fn unknown_cells_are_traversable_unless_forbidden() {
         let grid = draw(&["...???...", "...???...", "...???..."], 1.0);
         let (start, goal) = (at(0.5, 1.5), at(8.5, 1.5));
-        let mut open = Planner::new(&grid, point_config()).expect("config");
+        let mut open = Planner::new(&grid, &point(), point_config()).expect("config");
         assert!(open.plan(start, goal).is_ok());
         let mut closed = Planner::new(
             &grid,
+            &point(),
             PlannerConfig {
                 allow_unknown: false,
                 ..point_config()
@@ -611,13 +645,14 @@ mod tests {
     fn corner_cutting_switch_decides_diagonal_squeezes() {
         let grid = draw(&["#.", ".#"], 1.0);
         let (start, goal) = (at(0.5, 0.5), at(1.5, 1.5));
-        let mut cutting = Planner::new(&grid, point_config()).expect("config");
+        let mut cutting = Planner::new(&grid, &point(), point_config()).expect("config");
         assert_eq!(
             cutting.plan(start, goal).expect("diagonal").waypoints.len(),
             2
         );
         let mut strict = Planner::new(
             &grid,
+            &point(),
             PlannerConfig {
                 allow_corner_cutting: false,
                 ..point_config()
@@ -637,20 +672,21 @@ mod tests {
         let grid = draw(&rows, 0.1);
         let (start, goal) = (at(0.25, 0.25), at(1.75, 0.25));
         let config = PlannerConfig {
-            robot_radius_m: 0.1,
             min_clearance_m: 0.105,
             max_penalty_distance_m: 1.0,
             ..PlannerConfig::default()
         };
+        let mbot = robot(0.1);
         let mut plain = Planner::new(
             &grid,
+            &mbot,
             PlannerConfig {
                 obstacle_penalty: false,
                 ..config.clone()
             },
         )
         .expect("config");
-        let mut penalised = Planner::new(&grid, config).expect("config");
+        let mut penalised = Planner::new(&grid, &mbot, config).expect("config");
         let middle_clearance = |path: &Path| {
             let middle = path.waypoints[path.waypoints.len() / 2];
             min_clearance_m(&grid, &[middle, middle], 1.0)
@@ -671,6 +707,7 @@ mod tests {
         let grid = draw(&[".........."; 10], 1.0);
         let mut planner = Planner::new(
             &grid,
+            &point(),
             PlannerConfig {
                 max_expansions: Some(3),
                 obstacle_penalty: true,
@@ -686,21 +723,32 @@ mod tests {
 
     #[test]
     fn bad_config_is_rejected() {
-        for config in [
-            PlannerConfig {
-                robot_radius_m: -0.1,
-                ..PlannerConfig::default()
-            },
-            PlannerConfig {
-                min_clearance_m: 0.05,
-                ..PlannerConfig::default()
-            },
-            PlannerConfig {
-                max_penalty_distance_m: f64::NAN,
-                ..PlannerConfig::default()
-            },
+        let mbot = RobotGeometry::default();
+        for (robot, config) in [
+            (robot(-0.1), PlannerConfig::default()),
+            (
+                mbot.clone(),
+                PlannerConfig {
+                    min_clearance_m: 0.05,
+                    ..PlannerConfig::default()
+                },
+            ),
+            (
+                mbot.clone(),
+                PlannerConfig {
+                    margin_m: 0.1,
+                    ..PlannerConfig::default()
+                },
+            ),
+            (
+                mbot,
+                PlannerConfig {
+                    max_penalty_distance_m: f64::NAN,
+                    ..PlannerConfig::default()
+                },
+            ),
         ] {
-            assert!(Planner::new(&draw(&["."], 1.0), config).is_err());
+            assert!(Planner::new(&draw(&["."], 1.0), &robot, config).is_err());
         }
     }
 
@@ -725,8 +773,9 @@ mod tests {
                 simplify_path: true,
                 ..PlannerConfig::default()
             };
-            let mut simple = Planner::new(&grid, config).expect("config");
-            let mut dense = Planner::new(&grid, PlannerConfig::default()).expect("config");
+            let mbot = RobotGeometry::default();
+            let mut simple = Planner::new(&grid, &mbot, config).expect("config");
+            let mut dense = Planner::new(&grid, &mbot, PlannerConfig::default()).expect("config");
             let (a, b) = (at(0.26, 0.27), at(2.73, 2.71));
             let (Ok(s), Ok(d)) = (simple.plan(a, b), dense.plan(a, b)) else {
                 continue;
@@ -757,12 +806,14 @@ mod tests {
         }
         let grid = OccupancyGrid::from_cells(w, h, 0.05, Point2::default(), cells).expect("grid");
         let (a, b) = (at(0.5, 0.5), at(2.5, 0.5));
-        let dense = Planner::new(&grid, PlannerConfig::default())
+        let mbot = RobotGeometry::default();
+        let dense = Planner::new(&grid, &mbot, PlannerConfig::default())
             .expect("config")
             .plan(a, b)
             .expect("path");
         let simple = Planner::new(
             &grid,
+            &mbot,
             PlannerConfig {
                 simplify_path: true,
                 ..PlannerConfig::default()
@@ -806,9 +857,10 @@ mod tests {
                 allow_corner_cutting: false,
                 ..point_config()
             };
-            let mut jps = Planner::new(&grid, strict.clone()).expect("config");
+            let mut jps = Planner::new(&grid, &point(), strict.clone()).expect("config");
             let mut astar = Planner::new(
                 &grid,
+                &point(),
                 PlannerConfig {
                     search: SearchKernel::AStar,
                     ..strict

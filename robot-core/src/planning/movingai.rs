@@ -3,6 +3,7 @@
 use super::PlannerConfig;
 use crate::geometry::Point2;
 use crate::grid::{Cell, OccupancyGrid, LOG_ODDS_FREE_MIN, LOG_ODDS_OCCUPIED_MAX};
+use crate::robot::RobotGeometry;
 use thiserror::Error;
 
 /// A Moving AI file that could not be read.
@@ -72,11 +73,18 @@ pub fn parse_map(text: &str) -> Result<OccupancyGrid, MovingAiParseError> {
     Ok(grid)
 }
 
-/// The benchmark's rules for the planner: exact shortest paths for a point robot, no corner
-/// cutting.
+/// The benchmark's agent: a point, which any free cell holds.
+pub fn benchmark_robot() -> RobotGeometry {
+    RobotGeometry {
+        radius_m: 0.0,
+        ..RobotGeometry::default()
+    }
+}
+
+/// The benchmark's rules for the planner: exact shortest paths for [`benchmark_robot`], no
+/// corner cutting.
 pub fn benchmark_config() -> PlannerConfig {
     PlannerConfig {
-        robot_radius_m: 0.0,
         min_clearance_m: 0.0,
         obstacle_penalty: false,
         allow_corner_cutting: false,

@@ -530,11 +530,13 @@ mod tests {
     fn every_cell_of_the_built_in_maze_is_reachable_from_the_start_with_the_robot_radius() {
         use crate::geometry::Point2;
         use crate::planning::{Planner, PlannerConfig};
+        use crate::robot::RobotGeometry;
         let maze = WorldFile::parse(MAZE).expect("the maze parses");
         let (lo, hi) = maze.world.bounds();
         assert!((hi.x - lo.x - 3.05).abs() < 1e-9 && (hi.y - lo.y - 2.44).abs() < 1e-9);
         let grid = maze.world.rasterize(0.025).expect("rasterizes");
-        let mut planner = Planner::new(&grid, PlannerConfig::default()).expect("planner");
+        let mut planner = Planner::new(&grid, &RobotGeometry::default(), PlannerConfig::default())
+            .expect("planner");
         for i in 0..5 {
             for j in 0..4 {
                 let goal = Point2::new(0.305 + 0.61 * f64::from(i), 0.305 + 0.61 * f64::from(j));

@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 use robot_core::eval::Summary;
 use robot_core::planning::course_suite::{self, COURSE_ROBOT_RADIUS_M};
 use robot_core::planning::{Planner, PlannerConfig};
+use robot_core::robot::RobotGeometry;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -70,7 +71,8 @@ pub fn run_grid(name: &str, map: &Path, poses: &Path, repeats: u32) -> Result<Gr
     let cases = course_suite::parse_poses(&text)
         .with_context(|| format!("{}: invalid poses", poses.display()))?;
     let started = Instant::now();
-    let mut planner = Planner::new(&grid, PlannerConfig::default())?;
+    // The MBot plans; the course's rule (its own radius) judges.
+    let mut planner = Planner::new(&grid, &RobotGeometry::default(), PlannerConfig::default())?;
     let setup_us = started.elapsed().as_secs_f64() * 1e6;
     let (mut success_us, mut fail_us) = (Vec::new(), Vec::new());
     let mut passed = 0;

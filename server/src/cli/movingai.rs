@@ -35,7 +35,11 @@ pub fn run(map: &Path, scen: &Path, json: bool) -> Result<bool> {
     if scenarios.is_empty() {
         bail!("{}: no scenarios", scen.display());
     }
-    let mut planner = Planner::new(&grid, movingai::benchmark_config())?;
+    let mut planner = Planner::new(
+        &grid,
+        &movingai::benchmark_robot(),
+        movingai::benchmark_config(),
+    )?;
     let mut times_us = Vec::with_capacity(scenarios.len());
     let (mut mismatches, mut failures, mut max_rel_error) = (0, 0, 0.0f64);
     for (i, s) in scenarios.iter().enumerate() {

@@ -6,6 +6,7 @@ use mbot_firmware::control::{ControllerConfig, PidGains};
 use mbot_firmware::protocol::{ControlMode, Gains};
 use robot_core::control::MotionControllerConfig;
 use robot_core::exploration::ExplorerConfig;
+use robot_core::robot::RobotGeometry;
 use robot_core::slam::{SlamConfig, SlamMode};
 use serde::{Deserialize, Serialize};
 
@@ -48,8 +49,7 @@ impl Default for RuntimeConfig {
         // would erase walls.
         slam.mapper.clear_no_return = false;
         slam.mapper.max_range_m = 12.0;
-        let navigation = NavConfig::default();
-        RuntimeConfig {
+        let mut config = RuntimeConfig {
             slam_mode: SlamMode::Full,
             slam,
             map_size_m: 10.0,
@@ -58,17 +58,12 @@ impl Default for RuntimeConfig {
             teleop_timeout_s: 0.5,
             teleop_max_speed_mps: 0.8,
             teleop_max_turn_radps: 4.0,
-            exploration: ExplorerConfig {
-                // Reachable as navigation plans: with its margin.
-                frontiers: robot_core::exploration::FrontierConfig {
-                    robot_radius_m: navigation.planner.robot_radius_m,
-                    ..Default::default()
-                },
-                ..Default::default()
-            },
+            exploration: ExplorerConfig::default(),
             frontier_period_s: 0.5,
-            navigation,
-        }
+            navigation: NavConfig::default(),
+        };
+        config.set_robot(&RobotGeometry::default());
+        config
     }
 }
 
@@ -151,6 +146,15 @@ impl PidSettings {
 }
 
 impl RuntimeConfig {
+    /// Tells the runtime of the robot it drives: navigation plans for it, and exploration
+    /// counts as reachable what navigation can reach (the robot's radius and the planner's
+    /// margin). Called whenever the configuration is read, so the file's `[robot]` and
+    /// `margin_m` reach both.
+    pub fn set_robot(&mut self, robot: &RobotGeometry) {
+        self.exploration.frontiers.clearance_m = self.navigation.planner.clearance_m(robot);
+        self.navigation.robot = robot.clone();
+    }
+
     /// Every field against its range (SLAM's by its own rules), named by its path in the
     /// configuration file's `[runtime]` section.
     pub fn validate(&self) -> Result<(), InvalidSetting> {

@@ -6,12 +6,18 @@ use mbot_firmware::bounds::{check, OutOfRange};
 use robot_core::control::{BodyCommand, FollowStatus, MotionController, MotionControllerConfig};
 use robot_core::geometry::{distance_to_segment, Point2, Pose2};
 use robot_core::planning::{PlanError, Planner, PlannerConfig};
+use robot_core::robot::RobotGeometry;
 use serde::{Deserialize, Serialize};
 
 /// Navigation settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct NavConfig {
+    /// The robot navigated, planned for with the planner's margin beyond its radius. Not a
+    /// field of this section: the file says the robot once, in `[robot]`, and the runtime is
+    /// told of it ([`super::RuntimeConfig::set_robot`]).
+    #[serde(skip)]
+    pub robot: RobotGeometry,
     /// The planner.
     pub planner: PlannerConfig,
     /// The path follower.
@@ -26,10 +32,12 @@ pub struct NavConfig {
 }
 
 impl NavConfig {
-    /// The planner and follower in their ranges, a refresh period 0.05…60 s, a progress
-    /// timeout 1…600 s and a progress step 0.01…1 m.
+    /// The planner (for the robot) and follower in their ranges, a refresh period 0.05…60 s,
+    /// a progress timeout 1…600 s and a progress step 0.01…1 m.
     pub fn validate(&self) -> Result<(), OutOfRange> {
-        self.planner.validate().map_err(|e| e.within("planner"))?;
+        self.planner
+            .validate(&self.robot)
+            .map_err(|e| e.within("planner"))?;
         self.motion.validate().map_err(|e| e.within("motion"))?;
         check("planner_refresh_s", self.planner_refresh_s, 0.05, 60.0)?;
         check("progress_timeout_s", self.progress_timeout_s, 1.0, 600.0)?;
@@ -37,8 +45,6 @@ impl NavConfig {
     }
 }
 
-/// The MBot's own radius: the planner's fallback when the robot is already inside the margin.
-const BODY_RADIUS_M: f64 = 0.1;
 /// How far a robot inside the margin looks for the way out to full clearance, m.
 const EXIT_REACH_M: f64 = 0.15;
 
@@ -54,12 +60,13 @@ impl Default for NavConfig {
         motion.pure_pursuit.approach.goal_tolerance_m = 0.01;
         motion.pid.approach.goal_tolerance_m = 0.01;
         NavConfig {
+            robot: RobotGeometry::default(),
             planner: PlannerConfig {
-                // The MBot's 0.1 m radius plus a margin for SLAM's error (2–3 cm), the map's
+                // Beyond the MBot's 0.1 m radius, room for SLAM's error (2–3 cm), the map's
                 // (obstacle cells are judged by their centres, up to half a cell diagonal from
                 // the wall: 3.5 cm) and the follower's: with less, exploring the maze touched
                 // wall ends.
-                robot_radius_m: 0.18,
+                margin_m: 0.08,
                 min_clearance_m: 0.19,
                 // Straight runs between turns: the follower stops at every sharp vertex.
                 simplify_path: true,
@@ -188,7 +195,7 @@ impl Navigator {
         if self.planned_version == Some((map.epoch, map.version)) {
             return;
         }
-        match Planner::new(&map.grid, self.config.planner.clone()) {
+        match Planner::new(&map.grid, &self.config.robot, self.config.planner.clone()) {
             Ok(p) => self.planner = Some(p),
             Err(_) => return,
         }
@@ -288,8 +295,8 @@ impl Navigator {
 
     /// Inside the margin (SLAM put the robot a little close to a wall): straight out to the
     /// nearest cell with the full margin, if the body fits along the way, and on from there
-    /// with it; else with the body's own radius all the way. A whole path at the body's radius
-    /// grazes every wall end it passes.
+    /// with it; else with the body's own radius (no margin) all the way. A whole path at the
+    /// body's radius grazes every wall end it passes.
     fn plan_from_inside_margin(
         &mut self,
         start: Point2,
@@ -299,12 +306,14 @@ impl Navigator {
             .planned_map
             .as_ref()
             .ok_or(PlanError::StartInCollision)?;
+        let robot = &self.config.robot;
         let config = PlannerConfig {
-            robot_radius_m: BODY_RADIUS_M,
-            min_clearance_m: BODY_RADIUS_M * 1.05,
+            margin_m: 0.0,
+            min_clearance_m: robot.radius_m * 1.05,
             ..self.config.planner.clone()
         };
-        let mut body = Planner::new(&map.grid, config).map_err(|_| PlanError::StartInCollision)?;
+        let mut body =
+            Planner::new(&map.grid, robot, config).map_err(|_| PlanError::StartInCollision)?;
         let planner = self.planner.as_mut().ok_or(PlanError::StartInCollision)?;
         let exit = planner
             .nearest_exit(start, goal, EXIT_REACH_M)
@@ -449,7 +458,8 @@ mod tests {
         };
         assert_eq!(nav.set_goal(goal, start), Ok(()));
         let path = nav.path();
-        let full = Planner::new(&map.grid, NavConfig::default().planner).expect("planner");
+        let defaults = NavConfig::default();
+        let full = Planner::new(&map.grid, &defaults.robot, defaults.planner).expect("planner");
         assert!(path[0].position().distance_to(start.position()) < 1e-9);
         assert!(
             full.is_traversable(path[1].position()),
