@@ -7,6 +7,7 @@
 use mbot_firmware::protocol::{Imu, Message, Twist2D};
 use mbot_firmware::Hardware;
 use robot_core::eval::Summary;
+use robot_core::robot::RobotGeometry;
 use robot_core::sim::{SimConfig, Simulator, WorldFile};
 use std::hint::black_box;
 use std::time::Instant;
@@ -74,6 +75,7 @@ fn simulator_realtime_factor() -> Summary {
     let mut factors = Vec::new();
     for run in 0..10 {
         let mut sim = Simulator::new(
+            RobotGeometry::default(),
             SimConfig {
                 seed: run,
                 ..config

@@ -127,7 +127,7 @@ pub struct CameraSettings {
 }
 
 /// Fields an older botlab read that this one reads elsewhere, and where.
-const MOVED: [(&str, &str); 2] = [
+const MOVED: [(&str, &str); 3] = [
     (
         "runtime.navigation.planner.robot_radius_m",
         "the robot's radius is `robot.radius_m`, and what the planner keeps from walls beyond \
@@ -138,6 +138,10 @@ const MOVED: [(&str, &str); 2] = [
         "runtime.exploration.frontiers.robot_radius_m",
         "exploration reaches what navigation reaches, with `robot.radius_m` and \
          `runtime.navigation.planner.margin_m`",
+    ),
+    (
+        "sim.robot_radius_m",
+        "the simulated robot is as big as `robot.radius_m`",
     ),
 ];
 
@@ -675,6 +679,12 @@ mod tests {
                 "[runtime]\nexploration.frontiers.robot_radius_m = 0.2\n",
                 "runtime.exploration.frontiers.robot_radius_m",
                 "line 2, column 23",
+                "robot.radius_m",
+            ),
+            (
+                "sim = { seed = 3, robot_radius_m = 0.12 }\n",
+                "sim.robot_radius_m",
+                "line 1, column 19",
                 "robot.radius_m",
             ),
         ] {

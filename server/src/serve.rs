@@ -135,6 +135,7 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         (Some((pico, lidar)), _) => Box::new(SerialLink::start(pico, lidar)),
         (None, Some(world)) => Box::new(SimLink::start(
             world.clone(),
+            config.geometry(),
             config.sim,
             config.firmware,
             args.speed,

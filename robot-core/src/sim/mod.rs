@@ -18,6 +18,7 @@ pub use world::{
 };
 
 use crate::geometry::{wrap_angle, Pose2};
+use crate::robot::RobotGeometry;
 use crate::scan::LidarScan;
 use mbot_firmware::bounds::{check, OutOfRange};
 use mbot_firmware::calibration::WheelCalibration;
@@ -29,7 +30,8 @@ use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
-/// Everything about the simulated robot that is not the firmware's own configuration.
+/// Everything about the simulated robot that is neither its geometry nor the firmware's own
+/// configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
@@ -37,10 +39,8 @@ pub struct SimConfig {
     pub tick_hz: f64,
     /// Physics steps per firmware tick.
     pub substeps: u32,
-    /// The robot's true geometry (the firmware has its own, nominal one).
+    /// The robot's true wheels and encoders (the firmware has its own, nominal ones).
     pub body: Kinematics,
-    /// Radius of the robot's footprint for contacts, m.
-    pub robot_radius_m: f64,
     /// Left and right motors.
     pub motors: [MotorParams; 2],
     /// Wheel slip.
@@ -61,7 +61,6 @@ impl Default for SimConfig {
             tick_hz: 220.0,
             substeps: 5,
             body: Kinematics::default(),
-            robot_radius_m: 0.1,
             motors: [MotorParams::default(), MotorParams::right_default()],
             floor: Floor::default(),
             imu: ImuParams::default(),
@@ -104,6 +103,7 @@ pub struct StepOutput {
 /// The simulated robot in its world.
 #[derive(Debug, Clone)]
 pub struct Simulator {
+    robot: RobotGeometry,
     config: SimConfig,
     world: World,
     firmware: Firmware,
@@ -162,9 +162,17 @@ impl Hardware for SimBoard {
 }
 
 impl Simulator {
-    /// A robot at rest at `start`, its firmware waiting for a timesync.
-    pub fn new(config: SimConfig, firmware: FirmwareConfig, world: World, start: Pose2) -> Self {
+    /// A robot of `robot`'s size, its lidar where `robot` mounts it, at rest at `start`, its
+    /// firmware waiting for a timesync.
+    pub fn new(
+        robot: RobotGeometry,
+        config: SimConfig,
+        firmware: FirmwareConfig,
+        world: World,
+        start: Pose2,
+    ) -> Self {
         Simulator {
+            robot,
             config,
             world,
             firmware: Firmware::new(firmware),
@@ -256,6 +264,8 @@ impl Simulator {
         let whole_us = period_us.floor();
         self.tick_carry = period_us - whole_us;
         let substeps = self.config.substeps.max(1);
+        let [x, y] = self.robot.lidar.position_m;
+        let lidar_on_robot = Pose2::new(x, y, self.robot.lidar.yaw_rad);
         let mut scan = None;
         let mut t_done = 0i64;
         for k in 1..=substeps {
@@ -264,7 +274,8 @@ impl Simulator {
             t_done = t_next;
             let now = self.time_us + t_done;
             if let Some(lidar) = &mut self.lidar {
-                if let Some(s) = lidar.advance(now, self.pose, &self.world, &mut self.rng) {
+                let lidar_pose = self.pose.compose(lidar_on_robot);
+                if let Some(s) = lidar.advance(now, lidar_pose, &self.world, &mut self.rng) {
                     scan = Some(s);
                 }
             }
@@ -326,7 +337,7 @@ impl Simulator {
         );
         let blocked = self
             .world
-            .disc_collides(next.position(), self.config.robot_radius_m);
+            .disc_collides(next.position(), self.robot.radius_m);
         if blocked {
             // Against a wall the robot can still turn on the spot, not push through.
             if !self.in_contact {
@@ -347,13 +358,12 @@ impl Simulator {
 }
 
 impl SimConfig {
-    /// 10…2000 ticks per second in 1…100 substeps, a robot radius 0.01…1 m, and the body,
-    /// motors, floor, IMU and lidar in their ranges.
+    /// 10…2000 ticks per second in 1…100 substeps, and the body, motors, floor, IMU and lidar
+    /// in their ranges.
     pub fn validate(&self) -> Result<(), OutOfRange> {
         check("tick_hz", self.tick_hz, 10.0, 2000.0)?;
         check("substeps", f64::from(self.substeps), 1.0, 100.0)?;
         self.body.validate().map_err(|e| e.within("body"))?;
-        check("robot_radius_m", self.robot_radius_m, 0.01, 1.0)?;
         for (motor, name) in self.motors.iter().zip(["motors[0]", "motors[1]"]) {
             motor.validate().map_err(|e| e.within(name))?;
         }
@@ -369,6 +379,7 @@ impl SimConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::robot::LidarMount;
     use mbot_firmware::protocol::Twist2D;
 
     fn open_box() -> WorldFile {
@@ -379,6 +390,7 @@ mod tests {
     fn sim(seed: u64) -> Simulator {
         let w = open_box();
         Simulator::new(
+            RobotGeometry::default(),
             SimConfig {
                 seed,
                 ..Default::default()
@@ -387,6 +399,18 @@ mod tests {
             w.world,
             w.start,
         )
+    }
+
+    /// The default robot with a lidar that neither drops beams nor adds noise.
+    fn exact_lidar() -> SimConfig {
+        SimConfig {
+            lidar: Some(LidarConfig {
+                dropout: 0.0,
+                range_noise_m: 0.0,
+                ..Default::default()
+            }),
+            ..Default::default()
+        }
     }
 
     fn drive(sim: &mut Simulator, vx: f32, wz: f32, seconds: f64) -> Vec<LidarScan> {
@@ -448,16 +472,15 @@ mod tests {
 
     #[test]
     fn each_beam_is_measured_from_the_pose_at_its_own_time() {
-        let config = SimConfig {
-            lidar: Some(LidarConfig {
-                dropout: 0.0,
-                range_noise_m: 0.0,
-                ..Default::default()
-            }),
-            ..Default::default()
-        };
+        let config = exact_lidar();
         let w = open_box();
-        let mut s = Simulator::new(config, config.calibrated_firmware(), w.world, w.start);
+        let mut s = Simulator::new(
+            RobotGeometry::default(),
+            config,
+            config.calibrated_firmware(),
+            w.world,
+            w.start,
+        );
         let mut poses = vec![crate::scan::StampedPose {
             time_us: 0,
             pose: s.true_pose(),
@@ -509,6 +532,48 @@ mod tests {
     }
 
     #[test]
+    fn a_wider_robot_stops_farther_from_the_wall() {
+        let w = open_box();
+        let wide = RobotGeometry {
+            radius_m: 0.25,
+            ..RobotGeometry::default()
+        };
+        let config = SimConfig::default();
+        let mut s = Simulator::new(wide, config, config.calibrated_firmware(), w.world, w.start);
+        drive(&mut s, 0.4, 0.0, 8.0);
+        assert!(s.contacts() >= 1);
+        let x = s.true_pose().x;
+        assert!((3.0 - 0.25 - 0.02..=3.0 - 0.25).contains(&x), "{x}");
+    }
+
+    #[test]
+    fn the_lidar_measures_from_where_it_is_mounted() {
+        let exact = exact_lidar();
+        let first_beam = |lidar: LidarMount| {
+            let w = open_box();
+            let robot = RobotGeometry {
+                lidar,
+                ..RobotGeometry::default()
+            };
+            let mut s = Simulator::new(robot, exact, exact.calibrated_firmware(), w.world, w.start);
+            drive(&mut s, 0.0, 0.0, 0.2)[0].beams[0].range_m
+        };
+        // From (1, 1) facing +x in the 3 × 2 m box: the wall ahead is 2 m from the centre.
+        let centre = first_beam(LidarMount::default());
+        let forward = first_beam(LidarMount {
+            position_m: [0.1, 0.0],
+            yaw_rad: 0.0,
+        });
+        let left = first_beam(LidarMount {
+            position_m: [0.0, 0.0],
+            yaw_rad: std::f64::consts::FRAC_PI_2,
+        });
+        assert!((centre - 2.0).abs() < 1e-3, "{centre}");
+        assert!((forward - 1.9).abs() < 1e-3, "{forward}");
+        assert!((left - 1.0).abs() < 1e-3, "{left}");
+    }
+
+    #[test]
     fn without_timesync_the_robot_does_not_move() {
         let mut s = sim(4);
         for _ in 0..200 {
@@ -530,7 +595,6 @@ mod tests {
     fn every_cell_of_the_built_in_maze_is_reachable_from_the_start_with_the_robot_radius() {
         use crate::geometry::Point2;
         use crate::planning::{Planner, PlannerConfig};
-        use crate::robot::RobotGeometry;
         let maze = WorldFile::parse(MAZE).expect("the maze parses");
         let (lo, hi) = maze.world.bounds();
         assert!((hi.x - lo.x - 3.05).abs() < 1e-9 && (hi.y - lo.y - 2.44).abs() < 1e-9);
@@ -556,7 +620,13 @@ mod tests {
             }),
             ..Default::default()
         };
-        let mut s = Simulator::new(config, config.calibrated_firmware(), maze.world, maze.start);
+        let mut s = Simulator::new(
+            RobotGeometry::default(),
+            config,
+            config.calibrated_firmware(),
+            maze.world,
+            maze.start,
+        );
         let scans = drive(&mut s, 0.0, 0.0, 0.5);
         let scan = &scans[0];
         // Straight ahead (beam 0) the first wall is the cell boundary at x = 1.22 (0.915 m away);

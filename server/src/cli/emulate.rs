@@ -17,6 +17,7 @@ use crate::hw::unix_us;
 use anyhow::{bail, Context, Result};
 use mbot_firmware::protocol::{ControlMode, Decoder, Message};
 use rand::{Rng, SeedableRng};
+use robot_core::robot::RobotGeometry;
 use robot_core::sim::{SimConfig, Simulator};
 use serde_json::json;
 use serialport::{SerialPort, TTYPort};
@@ -139,7 +140,13 @@ pub fn run(cli: EmulateCli) -> Result<bool> {
         firmware.controller.mode = ControlMode::FeedForward;
         firmware.watchdog.cmd_timeout_us = u64::MAX;
     }
-    let sim = Simulator::new(sim_config, firmware, world.world, world.start);
+    let sim = Simulator::new(
+        RobotGeometry::default(),
+        sim_config,
+        firmware,
+        world.world,
+        world.start,
+    );
     let shared: Shared = Arc::default();
     {
         let mut s = lock(&shared);

@@ -4,6 +4,7 @@
 use mbot_firmware::protocol::{Encoders, Imu, Message, Pose2D, Telemetry, Twist2D};
 use mbot_firmware::FirmwareConfig;
 use robot_core::geometry::Pose2;
+use robot_core::robot::RobotGeometry;
 use robot_core::sim::{SimConfig, Simulator, StepOutput, World};
 
 /// Twice a second: the firmware stops after 1 s without one, so one late sync must not stop it.
@@ -29,9 +30,10 @@ pub struct SimRobot {
 }
 
 impl SimRobot {
+    /// The MBot Classic, as these tools drive it: in open space, where its size does not count.
     pub fn new(config: SimConfig, firmware: FirmwareConfig, world: World, start: Pose2) -> Self {
         SimRobot {
-            sim: Simulator::new(config, firmware, world, start),
+            sim: Simulator::new(RobotGeometry::default(), config, firmware, world, start),
             command: None,
             last_sync_us: None,
             last_cmd_us: 0,

@@ -372,7 +372,13 @@ fn exploration(config: &RobotConfig, seed: u64, speed: f64, run_time_s: f64) -> 
     config.firmware.calibration = config.sim.calibrated_firmware().calibration;
     let intrinsics = CameraIntrinsics::default();
     let view = CameraView::new(&world, intrinsics, config.camera.mount, config.camera.sim)?;
-    let link = SimLink::start(world.clone(), config.sim, config.firmware, speed);
+    let link = SimLink::start(
+        world.clone(),
+        config.geometry(),
+        config.sim,
+        config.firmware,
+        speed,
+    );
     let runtime = Runtime::start(Box::new(link), config.runtime.clone(), &config.firmware)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

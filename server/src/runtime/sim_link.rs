@@ -6,6 +6,7 @@ use super::link::{Link, LinkEvent, LinkHealth, RateMeter};
 use mbot_firmware::protocol::Message;
 use mbot_firmware::FirmwareConfig;
 use robot_core::geometry::Pose2;
+use robot_core::robot::RobotGeometry;
 use robot_core::scan::StampedPose;
 use robot_core::sim::{ReachableArea, SimConfig, Simulator, WorldFile};
 use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering};
@@ -48,9 +49,11 @@ pub struct SimLink {
 }
 
 impl SimLink {
-    /// Starts the simulator in `world`, running `speed` times faster than real time.
+    /// Starts the simulator with `robot` in `world`, running `speed` times faster than real
+    /// time.
     pub fn start(
         world: WorldFile,
+        robot: RobotGeometry,
         config: SimConfig,
         firmware: FirmwareConfig,
         speed: f64,
@@ -68,7 +71,7 @@ impl SimLink {
         });
         let start = world.start;
         let reachable = ReachableArea::new(&world.world, start.position(), COVERAGE_CELL_M).ok();
-        let sim = Simulator::new(config, firmware, world.world, world.start);
+        let sim = Simulator::new(robot, config, firmware, world.world, world.start);
         let thread_shared = Arc::clone(&shared);
         let thread = std::thread::Builder::new()
             .name("sim".into())
