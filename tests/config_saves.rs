@@ -219,6 +219,37 @@ fn an_empty_or_unparsable_config_stops_serve_naming_the_file_and_the_line() {
     }
 }
 
+#[test]
+fn a_planner_the_robot_does_not_fit_or_a_moved_field_stops_serve_naming_the_field() {
+    let dir = TempDir::new("refused");
+    let cases = [
+        // 0.2 m of robot and the planner's 0.08 m margin: more than its 0.19 m least clearance.
+        (
+            "wide.toml",
+            "[robot]\nradius_m = 0.2\n",
+            "runtime.navigation.planner.min_clearance_m = 0.19 is outside its range 0.28…2",
+        ),
+        (
+            "old.toml",
+            "[runtime.navigation.planner]\nrobot_radius_m = 0.18\n",
+            "line 2, column 1: invalid configuration: \
+             `runtime.navigation.planner.robot_radius_m` has moved",
+        ),
+    ];
+    for (name, contents, named) in cases {
+        let config = arg(&dir.file(name, contents));
+        let refusal = serve_refused(&["--bind", "127.0.0.1:0", "--config", &config]);
+        assert!(
+            !refusal.status.success()
+                && refusal.stderr.contains(&config)
+                && refusal.stderr.contains(named),
+            "{name}: serve exits non-zero ({}) naming the file and saying {named:?}:\n{}",
+            refusal.status,
+            refusal.stderr
+        );
+    }
+}
+
 /// `PUT /api/pid` whatever happens: the server may be killed in the middle of it.
 async fn put_ignoring_errors(addr: SocketAddr, body: String) {
     let Ok(mut stream) = tokio::net::TcpStream::connect(addr).await else {

@@ -702,6 +702,29 @@ mod tests {
     }
 
     #[test]
+    fn a_planner_the_robot_does_not_fit_is_refused_at_load_naming_the_field() {
+        // 0.2 m of robot and the 0.08 m margin: the penalty's 0.19 m floor is inside it.
+        let err = RobotConfig::parse("[robot]\nradius_m = 0.2\n")
+            .expect_err("refused")
+            .to_string();
+        assert_eq!(
+            err,
+            "runtime.navigation.planner.min_clearance_m = 0.19 is outside its range 0.28…2"
+        );
+    }
+
+    #[test]
+    fn a_bad_slam_setting_is_named_inside_the_runtime_section() {
+        let err = RobotConfig::parse("[runtime.slam.sensor]\nbeam_stride = 0\n")
+            .expect_err("refused")
+            .to_string();
+        assert!(
+            err.starts_with("runtime.slam: ") && err.contains("sensor.beam_stride"),
+            "{err}"
+        );
+    }
+
+    #[test]
     fn a_footprint_outside_the_robots_radius_is_refused_naming_its_field() {
         let err = RobotConfig::parse("[robot]\nfootprint_m = [[0.2, 0], [0, 0.05], [0, -0.05]]\n")
             .expect_err("a corner 0.2 m out")
@@ -742,6 +765,68 @@ mod tests {
             .filter(|p| !docs.contains(&format!("`{p}`")))
             .collect();
         assert!(missing.is_empty(), "not in docs/config.md: {missing:?}");
+    }
+
+    /// Fields whose documented range is any number: nothing to refuse.
+    const ANY_VALUE: [&str; 4] = [
+        "runtime.slam.loop_closure.min_score",
+        "runtime.slam.loop_closure.ambiguity_margin",
+        "runtime.slam.loop_closure.ambiguity_radius_m",
+        "runtime.slam.loop_closure.max_range_m",
+    ];
+
+    /// Sets every number at `path` (in every table of an array of tables on the way) to NaN;
+    /// whether there was one.
+    fn spoil(value: &mut toml::Value, path: &[&str]) -> bool {
+        match (value, path) {
+            (toml::Value::Float(f), []) => {
+                *f = f64::NAN;
+                true
+            }
+            (toml::Value::Array(items), path) => {
+                let mut spoilt = false;
+                for item in items {
+                    spoilt |= spoil(item, path);
+                }
+                spoilt
+            }
+            (toml::Value::Table(table), [key, rest @ ..]) => {
+                table.get_mut(*key).is_some_and(|v| spoil(v, rest))
+            }
+            _ => false,
+        }
+    }
+
+    #[test]
+    fn every_number_of_the_file_is_checked_and_a_bad_one_named() {
+        let defaults = toml::Value::try_from(RobotConfig::default()).expect("encodes");
+        let mut paths = Vec::new();
+        leaf_paths(&defaults, "", &mut paths);
+        let mut checked = 0;
+        for path in paths.iter().filter(|p| !ANY_VALUE.contains(&p.as_str())) {
+            let mut spoilt = defaults.clone();
+            let keys: Vec<&str> = path.split('.').collect();
+            if !spoil(&mut spoilt, &keys) {
+                continue;
+            }
+            let text = toml::to_string(&spoilt).expect("encodes");
+            let err = match RobotConfig::parse(&text) {
+                Ok(_) => panic!("{path} = NaN is accepted"),
+                Err(e) => e.to_string().replace("[0]", "").replace("[1]", ""),
+            };
+            // SLAM names its fields by its own rules, inside its section; a wheel's
+            // calibration is checked as a whole, all zero (uncalibrated) or each line in range.
+            let named = if path.starts_with("runtime.slam.") {
+                err.starts_with("runtime.slam: ")
+            } else if path.starts_with("firmware.calibration.") {
+                err.starts_with("firmware.calibration.")
+            } else {
+                err.starts_with(&format!("{path} = "))
+            };
+            assert!(named, "{path}: {err}");
+            checked += 1;
+        }
+        assert!(checked > 150, "only {checked} numbers");
     }
 
     /// A directory of the test's own, emptied first.

@@ -104,6 +104,11 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         // An uncalibrated simulated robot: give it the calibration its motors would have.
         config.firmware.calibration = config.sim.calibrated_firmware().calibration;
     }
+    // What runs is checked as the file was, this run's seed and calibration with it: nothing
+    // reaches the robot that its parts would refuse later.
+    config
+        .validate()
+        .context("the configuration to run is invalid")?;
 
     let token = match (&args.token, args.bind.ip().is_loopback()) {
         (Some(t), _) => Some(t.clone()),

@@ -99,6 +99,7 @@ pub fn run(cli: ExploreCli) -> Result<bool> {
     };
     config.runtime.exploration.frontiers.cost = config_cost;
     config.firmware.calibration = config.sim.calibrated_firmware().calibration;
+    config.validate()?;
     let start = world.start;
     let link = SimLink::start(world, config.geometry(), config.sim, config.firmware, speed);
     let runtime = Runtime::start(Box::new(link), config.runtime.clone(), &config.firmware)?;

@@ -192,9 +192,24 @@ pub enum InvalidSetting {
     /// A value outside its documented range.
     #[error("{0}")]
     OutOfRange(#[from] OutOfRange),
-    /// SLAM's own checks.
-    #[error("slam: {0}")]
-    Slam(#[from] robot_core::slam::SlamConfigError),
+    /// SLAM's own checks, which name the field inside `slam`, itself inside `section` (the
+    /// file's `runtime`).
+    #[error("{}slam: {error}", .section.map_or(String::new(), |s| format!("{s}.")))]
+    Slam {
+        /// The section that holds SLAM's.
+        section: Option<&'static str>,
+        /// What SLAM said.
+        error: robot_core::slam::SlamConfigError,
+    },
+}
+
+impl From<robot_core::slam::SlamConfigError> for InvalidSetting {
+    fn from(error: robot_core::slam::SlamConfigError) -> Self {
+        InvalidSetting::Slam {
+            section: None,
+            error,
+        }
+    }
 }
 
 impl InvalidSetting {
@@ -202,7 +217,10 @@ impl InvalidSetting {
     pub fn within(self, section: &'static str) -> Self {
         match self {
             InvalidSetting::OutOfRange(e) => InvalidSetting::OutOfRange(e.within(section)),
-            InvalidSetting::Slam(e) => InvalidSetting::Slam(e),
+            InvalidSetting::Slam { error, .. } => InvalidSetting::Slam {
+                section: Some(section),
+                error,
+            },
         }
     }
 }

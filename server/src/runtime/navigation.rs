@@ -5,7 +5,7 @@ use super::state::{MapSnapshot, NavStatus, PoseDto};
 use mbot_firmware::bounds::{check, OutOfRange};
 use robot_core::control::{BodyCommand, FollowStatus, MotionController, MotionControllerConfig};
 use robot_core::geometry::{distance_to_segment, Point2, Pose2};
-use robot_core::planning::{PlanError, Planner, PlannerConfig};
+use robot_core::planning::{PlanError, Planner, PlannerConfig, PlannerConfigError};
 use robot_core::robot::RobotGeometry;
 use serde::{Deserialize, Serialize};
 
@@ -113,6 +113,9 @@ impl Goal {
 pub struct Navigator {
     config: NavConfig,
     planner: Option<Planner>,
+    /// Why no planner can be built with this configuration: every goal is refused with it.
+    /// robot.toml is checked whole at start, so only a configuration made in code gets here.
+    refusal: Option<PlannerConfigError>,
     /// The map the planner was built on, for the body-radius fallback.
     planned_map: Option<std::sync::Arc<MapSnapshot>>,
     planned_version: Option<(u64, u64)>,
@@ -130,6 +133,11 @@ impl Navigator {
     /// A navigator with no map and no goal.
     pub fn new(config: NavConfig) -> Self {
         Navigator {
+            refusal: config
+                .planner
+                .validate(&config.robot)
+                .err()
+                .map(PlannerConfigError::from),
             controller: MotionController::new(&config.motion),
             config,
             planner: None,
@@ -195,9 +203,15 @@ impl Navigator {
         if self.planned_version == Some((map.epoch, map.version)) {
             return;
         }
+        if self.refusal.is_some() {
+            return;
+        }
         match Planner::new(&map.grid, &self.config.robot, self.config.planner.clone()) {
             Ok(p) => self.planner = Some(p),
-            Err(_) => return,
+            Err(e) => {
+                self.refusal = Some(e);
+                return;
+            }
         }
         self.planned_map = Some(std::sync::Arc::clone(map));
         self.planned_version = Some((map.epoch, map.version));
@@ -249,10 +263,21 @@ impl Navigator {
     }
 
     fn plan(&mut self, goal: Goal, pose: Pose2) -> Result<(), NavError> {
-        let planner = self.planner.as_mut().ok_or_else(|| NavError {
-            code: "no_map",
-            message: "there is no map to plan on yet".into(),
-        })?;
+        let planner = match (self.planner.as_mut(), &self.refusal) {
+            (Some(planner), _) => planner,
+            (None, Some(refusal)) => {
+                return Err(NavError {
+                    code: "invalid_planner_config",
+                    message: format!("navigation cannot plan: {refusal}"),
+                })
+            }
+            (None, None) => {
+                return Err(NavError {
+                    code: "no_map",
+                    message: "there is no map to plan on yet".into(),
+                })
+            }
+        };
         let path = match planner.plan(pose.position(), goal.position) {
             Err(PlanError::StartInCollision) => {
                 self.plan_from_inside_margin(pose.position(), goal.position)
@@ -484,6 +509,43 @@ mod tests {
                 assert!(clearance > 0.17, "{p:?} is {clearance:.3} m from a wall");
             }
         }
+    }
+
+    #[test]
+    fn a_planner_the_robot_does_not_fit_refuses_every_goal_saying_why_not_no_map() {
+        // The clearance, 0.2 m of robot and the 0.08 m margin, is more than the 0.19 m the
+        // obstacle penalty stops growing at.
+        let config = NavConfig {
+            robot: RobotGeometry {
+                radius_m: 0.2,
+                ..RobotGeometry::default()
+            },
+            ..NavConfig::default()
+        };
+        let refused = config
+            .validate()
+            .expect_err("refused when the file is read");
+        assert!(
+            refused
+                .to_string()
+                .starts_with("planner.min_clearance_m = 0.19"),
+            "{refused}"
+        );
+        let mut nav = Navigator::new(config);
+        let start = Pose2::new(0.3, 0.5, 0.0);
+        let goal = Goal {
+            position: Point2::new(1.7, 0.5),
+            theta: None,
+        };
+        for map in [None, Some(room())] {
+            if let Some(map) = &map {
+                nav.refresh_map(map, 0, start);
+            }
+            let err = nav.set_goal(goal, start).expect_err("refused");
+            assert_eq!(err.code, "invalid_planner_config");
+            assert!(err.message.contains("min_clearance_m"), "{}", err.message);
+        }
+        assert_eq!(nav.status(), &NavStatus::Idle);
     }
 
     fn goal_across_the_room(nav: &mut Navigator, start: Pose2) {
