@@ -419,14 +419,7 @@ impl RobotLoop {
                     }
                     planned
                         .map(|()| self.nav.path().iter().map(|p| PoseDto::from(*p)).collect())
-                        .map_err(|e| {
-                            let kind = if e.code == "no_map" {
-                                ErrorKind::Conflict
-                            } else {
-                                ErrorKind::Unprocessable
-                            };
-                            RuntimeError::new(kind, e.code, e.message)
-                        })
+                        .map_err(RuntimeError::from)
                 };
                 self.publish_path();
                 self.answer(reply, result);
@@ -850,9 +843,7 @@ impl RobotLoop {
             match self.nav.status() {
                 state::NavStatus::Following { .. } => NavFeedback::Following,
                 state::NavStatus::Reached { .. } => NavFeedback::Reached,
-                state::NavStatus::Blocked { code, .. } if code == "goal_in_collision" => {
-                    NavFeedback::GoalLost
-                }
+                state::NavStatus::Blocked { .. } if self.nav.goal_lost() => NavFeedback::GoalLost,
                 state::NavStatus::Failed { .. } | state::NavStatus::Blocked { .. } => {
                     NavFeedback::Failed
                 }

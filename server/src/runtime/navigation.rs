@@ -1,9 +1,12 @@
 //! Goal navigation: A* on the SLAM map, followed by the motion controller; re-planned when
 //! the map changes under the path; ends reached, failed, blocked or cancelled.
 
+use super::error::ErrorKind;
 use super::state::{MapSnapshot, NavStatus, PoseDto};
 use mbot_firmware::bounds::{check, OutOfRange};
-use robot_core::control::{BodyCommand, FollowStatus, MotionController, MotionControllerConfig};
+use robot_core::control::{
+    BodyCommand, FollowStatus, MotionController, MotionControllerConfig, PathError,
+};
 use robot_core::geometry::{distance_to_segment, Point2, Pose2};
 use robot_core::planning::{PlanError, Planner, PlannerConfig, PlannerConfigError};
 use robot_core::robot::RobotGeometry;
@@ -81,13 +84,58 @@ impl Default for NavConfig {
     }
 }
 
-/// Why a goal was refused.
-#[derive(Debug, Clone, PartialEq)]
-pub struct NavError {
-    /// Stable code (the planner's, or `no_map`).
-    pub code: &'static str,
-    /// For people.
-    pub message: String,
+/// Why a goal was refused, or ended short of it. Compared as itself; its [`code`](Self::code)
+/// is what the API and the status say.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NavError {
+    /// No map to plan on yet.
+    #[error("there is no map to plan on yet")]
+    NoMap,
+    /// No planner can be built with the navigation's configuration.
+    #[error("navigation cannot plan: {0}")]
+    InvalidPlanner(PlannerConfigError),
+    /// The planner found no path.
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// The follower refused the path.
+    #[error(transparent)]
+    Path(#[from] PathError),
+    /// The path left did not shrink for too long.
+    #[error(
+        "no progress toward the goal for {timeout_s:.0} s ({remaining_m:.2} m of the path left): check the follower's gains"
+    )]
+    NoProgress {
+        /// How long, s.
+        timeout_s: f64,
+        /// The path left then, m.
+        remaining_m: f64,
+    },
+}
+
+impl NavError {
+    /// A stable machine-readable code: the planner's and the follower's own, `no_map`,
+    /// `invalid_planner_config` or `no_progress`.
+    pub fn code(&self) -> &'static str {
+        match self {
+            NavError::NoMap => "no_map",
+            NavError::InvalidPlanner(_) => "invalid_planner_config",
+            NavError::Plan(e) => e.code(),
+            NavError::Path(e) => e.code(),
+            NavError::NoProgress { .. } => "no_progress",
+        }
+    }
+
+    /// What kind of refusal it is for a goal: a robot without a map yet is in the wrong state,
+    /// one that cannot plan at all is out of service, the rest are goals it cannot reach.
+    pub fn kind(&self) -> ErrorKind {
+        match self {
+            NavError::NoMap => ErrorKind::Conflict,
+            NavError::InvalidPlanner(_) => ErrorKind::Unavailable,
+            NavError::Plan(_) | NavError::Path(_) | NavError::NoProgress { .. } => {
+                ErrorKind::Unprocessable
+            }
+        }
+    }
 }
 
 /// A goal: a position, and a heading if one was asked for.
@@ -116,6 +164,8 @@ pub struct Navigator {
     /// Why no planner can be built with this configuration: every goal is refused with it.
     /// robot.toml is checked whole at start, so only a configuration made in code gets here.
     refusal: Option<PlannerConfigError>,
+    /// Why the last goal failed or was blocked.
+    ended_by: Option<NavError>,
     /// The map the planner was built on, for the body-radius fallback.
     planned_map: Option<std::sync::Arc<MapSnapshot>>,
     planned_version: Option<(u64, u64)>,
@@ -147,6 +197,7 @@ impl Navigator {
             goal: None,
             path: Vec::new(),
             status: NavStatus::Idle,
+            ended_by: None,
             path_changed: false,
             progress: (f64::INFINITY, 0.0),
         }
@@ -155,6 +206,13 @@ impl Navigator {
     /// The state, for the status.
     pub fn status(&self) -> &NavStatus {
         &self.status
+    }
+
+    /// Whether the goal itself was lost: a new map put it too close to a wall for any path to
+    /// end there, and the goal was blocked.
+    pub fn goal_lost(&self) -> bool {
+        matches!(self.status, NavStatus::Blocked { .. })
+            && self.ended_by == Some(NavError::Plan(PlanError::GoalInCollision))
     }
 
     /// Whether a goal is being followed.
@@ -219,12 +277,7 @@ impl Navigator {
         if let (true, Some(goal)) = (self.active(), self.goal) {
             if !self.rest_is_clear(pose) {
                 if let Err(e) = self.plan(goal, pose) {
-                    self.status = NavStatus::Blocked {
-                        goal: goal.dto(),
-                        code: e.code.into(),
-                        reason: e.message,
-                    };
-                    self.stop_following();
+                    self.end(goal, e, Ending::Blocked);
                 }
             }
         }
@@ -247,7 +300,10 @@ impl Navigator {
     /// obstacle) changes nothing.
     pub fn set_goal(&mut self, goal: Goal, pose: Pose2) -> Result<(), NavError> {
         if let Err(e) = self.plan(goal, pose) {
-            if matches!(e.code, "unreachable" | "budget_exhausted") {
+            if matches!(
+                e,
+                NavError::Plan(PlanError::Unreachable | PlanError::BudgetExhausted { .. })
+            ) {
                 self.goal = Some(goal);
                 self.fail(goal, e.clone());
             }
@@ -265,29 +321,15 @@ impl Navigator {
     fn plan(&mut self, goal: Goal, pose: Pose2) -> Result<(), NavError> {
         let planner = match (self.planner.as_mut(), &self.refusal) {
             (Some(planner), _) => planner,
-            (None, Some(refusal)) => {
-                return Err(NavError {
-                    code: "invalid_planner_config",
-                    message: format!("navigation cannot plan: {refusal}"),
-                })
-            }
-            (None, None) => {
-                return Err(NavError {
-                    code: "no_map",
-                    message: "there is no map to plan on yet".into(),
-                })
-            }
+            (None, Some(refusal)) => return Err(NavError::InvalidPlanner(refusal.clone())),
+            (None, None) => return Err(NavError::NoMap),
         };
         let path = match planner.plan(pose.position(), goal.position) {
             Err(PlanError::StartInCollision) => {
-                self.plan_from_inside_margin(pose.position(), goal.position)
+                self.plan_from_inside_margin(pose.position(), goal.position)?
             }
-            other => other,
-        }
-        .map_err(|e| NavError {
-            code: e.code(),
-            message: e.to_string(),
-        })?;
+            other => other?,
+        };
         let mut poses: Vec<Pose2> = Vec::with_capacity(path.waypoints.len());
         for (i, p) in path.waypoints.iter().enumerate() {
             let heading = match (
@@ -306,10 +348,7 @@ impl Navigator {
         // The follower aligns to the last pose's heading; without an asked-for heading, that is
         // the direction of arrival, so it does not turn at the goal.
         self.controller = MotionController::new(&self.config.motion);
-        self.controller.set_path(&poses).map_err(|e| NavError {
-            code: e.code(),
-            message: e.to_string(),
-        })?;
+        self.controller.set_path(&poses)?;
         // A new path is measured afresh, but the time without progress goes on: a map that
         // keeps changing must not keep a stuck robot going.
         self.progress.0 = path_length(&poses);
@@ -326,7 +365,7 @@ impl Navigator {
         &mut self,
         start: Point2,
         goal: Point2,
-    ) -> Result<robot_core::planning::Path, PlanError> {
+    ) -> Result<robot_core::planning::Path, NavError> {
         let map = self
             .planned_map
             .as_ref()
@@ -337,8 +376,7 @@ impl Navigator {
             min_clearance_m: robot.radius_m * 1.05,
             ..self.config.planner.clone()
         };
-        let mut body =
-            Planner::new(&map.grid, robot, config).map_err(|_| PlanError::StartInCollision)?;
+        let mut body = Planner::new(&map.grid, robot, config).map_err(NavError::InvalidPlanner)?;
         let planner = self.planner.as_mut().ok_or(PlanError::StartInCollision)?;
         let exit = planner
             .nearest_exit(start, goal, EXIT_REACH_M)
@@ -350,14 +388,21 @@ impl Navigator {
             }),
             None => body.plan(start, goal),
         }
+        .map_err(NavError::Plan)
     }
 
     fn fail(&mut self, goal: Goal, e: NavError) {
-        self.status = NavStatus::Failed {
-            goal: goal.dto(),
-            code: e.code.into(),
-            reason: e.message,
+        self.end(goal, e, Ending::Failed);
+    }
+
+    /// Ends the goal short of it, for `why`.
+    fn end(&mut self, goal: Goal, why: NavError, ending: Ending) {
+        let (goal, code, reason) = (goal.dto(), why.code().into(), why.to_string());
+        self.status = match ending {
+            Ending::Failed => NavStatus::Failed { goal, code, reason },
+            Ending::Blocked => NavStatus::Blocked { goal, code, reason },
         };
+        self.ended_by = Some(why);
         self.stop_following();
     }
 
@@ -404,21 +449,26 @@ impl Navigator {
             *stalled_s += dt_s;
         }
         if *stalled_s >= self.config.progress_timeout_s {
-            let message = format!(
-                "no progress toward the goal for {:.0} s ({remaining:.2} m of the path left): check the follower's gains",
-                self.config.progress_timeout_s
-            );
+            let timeout_s = self.config.progress_timeout_s;
             self.fail(
                 goal,
-                NavError {
-                    code: "no_progress",
-                    message,
+                NavError::NoProgress {
+                    timeout_s,
+                    remaining_m: remaining,
                 },
             );
             return BodyCommand::ZERO;
         }
         cmd
     }
+}
+
+/// How a goal ends short of it.
+enum Ending {
+    /// No path to a new goal, or none after the follower's settings changed.
+    Failed,
+    /// The path was blocked and no new one was found.
+    Blocked,
 }
 
 fn path_length(path: &[Pose2]) -> f64 {
@@ -453,21 +503,118 @@ mod tests {
     /// A 2 × 1 m room, 5 cm cells, walled all round, with a wall end sticking up from its floor
     /// at x = 1 m.
     fn room() -> Arc<MapSnapshot> {
+        room_with(|_, _| false, 1)
+    }
+
+    /// The room, version `version`, with the cells at which `extra` holds occupied too.
+    fn room_with(extra: impl Fn(usize, usize) -> bool, version: u64) -> Arc<MapSnapshot> {
         let (w, h, res) = (40usize, 20usize, 0.05);
         let mut cells = vec![-100i8; w * h];
         for y in 0..h {
             for x in 0..w {
-                if x == 0 || y == 0 || x == w - 1 || y == h - 1 || (x == 20 && y < 10) {
+                let wall = x == 0 || y == 0 || x == w - 1 || y == h - 1 || (x == 20 && y < 10);
+                if wall || extra(x, y) {
                     cells[y * w + x] = 100;
                 }
             }
         }
         let grid = OccupancyGrid::from_cells(w, h, res, Point2::default(), cells).expect("grid");
         Arc::new(MapSnapshot {
-            version: 1,
+            version,
             epoch: 0,
             grid,
         })
+    }
+
+    /// The default navigation for a round robot of `radius_m`.
+    fn navigating(radius_m: f64) -> NavConfig {
+        NavConfig {
+            robot: RobotGeometry {
+                radius_m,
+                ..RobotGeometry::default()
+            },
+            ..NavConfig::default()
+        }
+    }
+
+    #[test]
+    fn every_error_has_its_api_code_and_kind() {
+        let refusal = navigating(0.5);
+        let invalid = Planner::new(&room().grid, &refusal.robot, refusal.planner)
+            .err()
+            .map(NavError::InvalidPlanner)
+            .expect("a planner the robot does not fit");
+        for (error, code, kind) in [
+            (NavError::NoMap, "no_map", ErrorKind::Conflict),
+            (invalid, "invalid_planner_config", ErrorKind::Unavailable),
+            (
+                PlanError::GoalInCollision.into(),
+                "goal_in_collision",
+                ErrorKind::Unprocessable,
+            ),
+            (
+                PlanError::Unreachable.into(),
+                "unreachable",
+                ErrorKind::Unprocessable,
+            ),
+            (
+                PathError::NonFinitePose { index: 2 }.into(),
+                "non_finite_pose",
+                ErrorKind::Unprocessable,
+            ),
+            (
+                NavError::NoProgress {
+                    timeout_s: 20.0,
+                    remaining_m: 1.0,
+                },
+                "no_progress",
+                ErrorKind::Unprocessable,
+            ),
+        ] {
+            assert_eq!((error.code(), error.kind()), (code, kind), "{error:?}");
+        }
+        assert_eq!(
+            NavError::from(PlanError::Unreachable).to_string(),
+            PlanError::Unreachable.to_string(),
+            "the planner's own words"
+        );
+    }
+
+    /// A goal across the room, followed, then a new map with `extra` cells occupied.
+    fn block_the_goal_across_the_room(extra: impl Fn(usize, usize) -> bool) -> Navigator {
+        let mut nav = Navigator::new(NavConfig::default());
+        let start = Pose2::new(0.3, 0.5, 0.0);
+        goal_across_the_room(&mut nav, start);
+        nav.refresh_map(&room_with(extra, 2), 1_000_000, start);
+        nav
+    }
+
+    #[test]
+    fn a_wall_on_the_goal_loses_the_goal_and_any_other_block_does_not() {
+        // A speck on the goal itself, (1.7, 0.5): no path can end there now.
+        let on_goal = block_the_goal_across_the_room(|x, y| (x, y) == (34, 10));
+        assert!(
+            matches!(nav_code(&on_goal), Some("goal_in_collision")),
+            "{:?}",
+            on_goal.status()
+        );
+        assert!(on_goal.goal_lost());
+        // A wall across the room short of it: the goal is there, the way to it is not.
+        let walled_off = block_the_goal_across_the_room(|x, _| x == 28);
+        assert!(
+            matches!(nav_code(&walled_off), Some("unreachable")),
+            "{:?}",
+            walled_off.status()
+        );
+        assert!(!walled_off.goal_lost());
+    }
+
+    /// The code of a blocked goal.
+    fn nav_code(nav: &Navigator) -> Option<&str> {
+        match nav.status() {
+            NavStatus::Blocked { code, .. } => Some(code),
+            _ => None,
+        }
     }
 
     #[test]
@@ -515,13 +662,7 @@ mod tests {
     fn a_planner_the_robot_does_not_fit_refuses_every_goal_saying_why_not_no_map() {
         // The clearance, 0.2 m of robot and the 0.08 m margin, is more than the 0.19 m the
         // obstacle penalty stops growing at.
-        let config = NavConfig {
-            robot: RobotGeometry {
-                radius_m: 0.2,
-                ..RobotGeometry::default()
-            },
-            ..NavConfig::default()
-        };
+        let config = navigating(0.2);
         let refused = config
             .validate()
             .expect_err("refused when the file is read");
@@ -542,8 +683,9 @@ mod tests {
                 nav.refresh_map(map, 0, start);
             }
             let err = nav.set_goal(goal, start).expect_err("refused");
-            assert_eq!(err.code, "invalid_planner_config");
-            assert!(err.message.contains("min_clearance_m"), "{}", err.message);
+            assert!(matches!(err, NavError::InvalidPlanner(_)), "{err:?}");
+            assert_eq!(err.code(), "invalid_planner_config");
+            assert!(err.to_string().contains("min_clearance_m"), "{err}");
         }
         assert_eq!(nav.status(), &NavStatus::Idle);
     }
