@@ -247,6 +247,7 @@ pub(super) fn jps(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<F
     scratch.begin(q.start);
     let mut expansions = 0;
     let mut directions = Vec::with_capacity(8);
+    let jump = Jump { grid, goal: q.goal };
     while let Some(i) = scratch.open.pop() {
         let i = i as usize;
         if scratch.is_closed(i) {
@@ -268,9 +269,9 @@ pub(super) fn jps(grid: &CostGrid, scratch: &mut Scratch, q: &Query) -> Result<F
         successor_directions(grid, i, node.parent, &mut directions);
         for &(dx, dy) in &directions {
             let jumped = if dx != 0 && dy != 0 {
-                jump_diagonal(grid, i, dx, dy, q.goal)
+                jump.diagonal(i, dx, dy)
             } else {
-                jump_straight(grid, i, dx, dy, q.goal)
+                jump.straight(i, dx, dy)
             };
             let Some((j, steps)) = jumped else { continue };
             if scratch.is_closed(j) {
@@ -313,62 +314,61 @@ fn successor_directions(grid: &CostGrid, i: usize, parent: u32, out: &mut Vec<(i
     }
 }
 
-/// Steps from `i` along a straight direction until a jump point, the goal, or a wall.
-fn jump_straight(
-    grid: &CostGrid,
-    mut i: usize,
-    dx: i64,
-    dy: i64,
+/// The jumps of one search: from a cell in a direction to the next jump point, as the cell
+/// and the steps taken to it.
+struct Jump<'a> {
+    grid: &'a CostGrid,
     goal: usize,
-) -> Option<(usize, u32)> {
-    let forward = grid.offset(dx, dy);
-    let (left, right) = (grid.offset(dy, dx), grid.offset(-dy, -dx));
-    let mut steps = 0;
-    loop {
-        let next = step(i, forward);
-        if !grid.passable(next) {
-            return None;
-        }
-        steps += 1;
-        if next == goal {
-            return Some((next, steps));
-        }
-        let forced = (!grid.passable(step(i, left)) && grid.passable(step(next, left)))
-            || (!grid.passable(step(i, right)) && grid.passable(step(next, right)));
-        if forced {
-            return Some((next, steps));
-        }
-        i = next;
-    }
 }
 
-/// Steps from `i` diagonally until a cell from which a straight jump finds something.
-fn jump_diagonal(
-    grid: &CostGrid,
-    mut i: usize,
-    dx: i64,
-    dy: i64,
-    goal: usize,
-) -> Option<(usize, u32)> {
-    let (horizontal, vertical) = (grid.offset(dx, 0), grid.offset(0, dy));
-    let diagonal = grid.offset(dx, dy);
-    let mut steps = 0;
-    loop {
-        let next = step(i, diagonal);
-        if !(grid.passable(next)
-            && grid.passable(step(i, horizontal))
-            && grid.passable(step(i, vertical)))
-        {
-            return None;
+impl Jump<'_> {
+    /// Steps from `i` along a straight direction until a jump point, the goal, or a wall.
+    fn straight(&self, mut i: usize, dx: i64, dy: i64) -> Option<(usize, u32)> {
+        let grid = self.grid;
+        let forward = grid.offset(dx, dy);
+        let (left, right) = (grid.offset(dy, dx), grid.offset(-dy, -dx));
+        let mut steps = 0;
+        loop {
+            let next = step(i, forward);
+            if !grid.passable(next) {
+                return None;
+            }
+            steps += 1;
+            if next == self.goal {
+                return Some((next, steps));
+            }
+            let forced = (!grid.passable(step(i, left)) && grid.passable(step(next, left)))
+                || (!grid.passable(step(i, right)) && grid.passable(step(next, right)));
+            if forced {
+                return Some((next, steps));
+            }
+            i = next;
         }
-        steps += 1;
-        if next == goal
-            || jump_straight(grid, next, dx, 0, goal).is_some()
-            || jump_straight(grid, next, 0, dy, goal).is_some()
-        {
-            return Some((next, steps));
+    }
+
+    /// Steps from `i` diagonally until a cell from which a straight jump finds something.
+    fn diagonal(&self, mut i: usize, dx: i64, dy: i64) -> Option<(usize, u32)> {
+        let grid = self.grid;
+        let (horizontal, vertical) = (grid.offset(dx, 0), grid.offset(0, dy));
+        let diagonal = grid.offset(dx, dy);
+        let mut steps = 0;
+        loop {
+            let next = step(i, diagonal);
+            if !(grid.passable(next)
+                && grid.passable(step(i, horizontal))
+                && grid.passable(step(i, vertical)))
+            {
+                return None;
+            }
+            steps += 1;
+            if next == self.goal
+                || self.straight(next, dx, 0).is_some()
+                || self.straight(next, 0, dy).is_some()
+            {
+                return Some((next, steps));
+            }
+            i = next;
         }
-        i = next;
     }
 }
 
