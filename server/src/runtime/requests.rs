@@ -131,14 +131,7 @@ impl RobotLoop {
         self.safety.check_motion_request()?;
         let planned = self.nav.set_goal(goal, self.pose());
         self.publish_path();
-        planned.map_err(|e| {
-            let kind = if e.code == "no_map" {
-                ErrorKind::Conflict
-            } else {
-                ErrorKind::Unprocessable
-            };
-            RuntimeError::new(kind, e.code, e.message)
-        })?;
+        planned.map_err(RuntimeError::from)?;
         if !matches!(self.behaviour, Some(Behaviour::Goal(_))) {
             self.start_behaviour(Behaviour::Goal(GoalFollowing));
         }

@@ -2,7 +2,7 @@
 //! plans to them and drives; the explorer hears how each goal went.
 
 use super::{Context, Step};
-use crate::runtime::navigation::Goal;
+use crate::runtime::navigation::{Goal, Navigator};
 use crate::runtime::state::{FrontierDto, MapSnapshot, NavStatus};
 use robot_core::exploration::{Explorer, ExplorerCommand, ExplorerConfig, NavFeedback};
 use robot_core::geometry::Pose2;
@@ -83,7 +83,7 @@ impl Exploration {
         let feedback = if std::mem::take(&mut self.goal_failed) {
             NavFeedback::Failed
         } else {
-            feedback(ctx.nav.status())
+            feedback(ctx.nav)
         };
         let command =
             self.explorer
@@ -117,11 +117,11 @@ impl Exploration {
 }
 
 /// How the navigator's goal went, as the explorer hears it.
-fn feedback(status: &NavStatus) -> NavFeedback {
-    match status {
+fn feedback(nav: &Navigator) -> NavFeedback {
+    match nav.status() {
         NavStatus::Following { .. } => NavFeedback::Following,
         NavStatus::Reached { .. } => NavFeedback::Reached,
-        NavStatus::Blocked { code, .. } if code == "goal_in_collision" => NavFeedback::GoalLost,
+        NavStatus::Blocked { .. } if nav.goal_lost() => NavFeedback::GoalLost,
         NavStatus::Failed { .. } | NavStatus::Blocked { .. } => NavFeedback::Failed,
         NavStatus::Idle | NavStatus::Cancelled { .. } => NavFeedback::Idle,
     }
@@ -171,17 +171,16 @@ mod tests {
     }
 
     #[test]
-    fn a_goal_lost_to_a_wall_is_told_apart_from_a_failure() {
-        let blocked = |code: &str| NavStatus::Blocked {
-            goal: Default::default(),
-            code: code.into(),
-            reason: String::new(),
+    fn an_idle_navigator_is_heard_as_idle_and_a_failed_goal_as_failed() {
+        let mut t = TestContext::new(room());
+        t.pose = Pose2::new(0.5, 0.5, 0.0);
+        t.use_map();
+        assert_eq!(feedback(&t.nav), NavFeedback::Idle);
+        let wall = Goal {
+            position: robot_core::geometry::Point2::new(0.0, 0.5),
+            theta: None,
         };
-        assert_eq!(
-            feedback(&blocked("goal_in_collision")),
-            NavFeedback::GoalLost
-        );
-        assert_eq!(feedback(&blocked("unreachable")), NavFeedback::Failed);
-        assert_eq!(feedback(&NavStatus::Idle), NavFeedback::Idle);
+        assert!(t.nav.set_goal(wall, t.pose).is_err());
+        assert_ne!(feedback(&t.nav), NavFeedback::GoalLost);
     }
 }
