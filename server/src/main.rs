@@ -174,7 +174,7 @@ enum Command {
     /// byte protocols, for `serve --serial DIR/pico --lidar DIR/lidar`.
     Emulate(cli::emulate::EmulateCli),
     /// Many WebSocket clients on a `botlab serve` child: its CPU and memory, pose latency,
-    /// map stream bytes against the course's bridge.
+    /// map stream bytes per client.
     WsBench {
         /// Number of clients.
         #[arg(long, default_value_t = 50)]

@@ -1,8 +1,8 @@
 //! `botlab ws-bench`: many WebSocket clients on every stream of a real `botlab serve` child
 //! process, while the simulated robot drives across the maze. Measures the server's CPU share
 //! and memory, the latency from a pose's publication to its arrival at a client, and the map
-//! stream's bytes per client — against the course's bridge, which sends the whole map as base64
-//! JSON every 250 ms.
+//! stream's bytes per client. Only what it measures: the course's bridge is not run here, so
+//! no figure of it is printed beside these.
 
 use super::{cpu_seconds, http_request, start_server};
 use anyhow::{Context, Result};
@@ -25,7 +25,6 @@ struct Report {
     map_bytes_per_s_per_client: f64,
     all_bytes_per_s_per_client: f64,
     map_cells: usize,
-    course_bridge_map_bytes_per_s: f64,
 }
 
 #[derive(Serialize)]
@@ -141,8 +140,6 @@ pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
     sorted.sort_by(f64::total_cmp);
     let p99 = sorted[((sorted.len() as f64 * 0.99) as usize).min(sorted.len() - 1)];
     let per_client = |v: u64| v as f64 / wall / clients as f64;
-    // The bridge: base64 (4 bytes per 3 cells) in a JSON message, 4 times a second.
-    let bridge = 4.0 * (t.map_cells as f64 * 4.0 / 3.0 + 200.0);
     let report = Report {
         clients,
         seconds: wall,
@@ -158,7 +155,6 @@ pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
         map_bytes_per_s_per_client: per_client(t.map_bytes),
         all_bytes_per_s_per_client: per_client(t.all_bytes),
         map_cells: t.map_cells,
-        course_bridge_map_bytes_per_s: bridge,
     };
     if json {
         println!("{}", serde_json::to_string(&report)?);
@@ -176,8 +172,8 @@ pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
             lat.median, p99, lat.max, report.pose_hz_per_client
         );
         println!(
-            "  map stream {:.0} B/s per client ({} cells; the course bridge: {:.0} B/s); all streams {:.0} B/s per client",
-            report.map_bytes_per_s_per_client, t.map_cells, bridge, report.all_bytes_per_s_per_client
+            "  map stream {:.0} B/s per client ({} cells); all streams {:.0} B/s per client",
+            report.map_bytes_per_s_per_client, t.map_cells, report.all_bytes_per_s_per_client
         );
     }
     Ok(true)
