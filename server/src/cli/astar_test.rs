@@ -10,6 +10,19 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// `botlab astar-test`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct AstarTestCli {
+    /// The suite directory.
+    dir: PathBuf,
+    /// Plan every case this many times for the timing table.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    repeats: u32,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
 /// The results of one grid of the suite.
 #[derive(Debug, Serialize)]
 pub struct GridReport {
@@ -111,9 +124,10 @@ pub fn run_grid(name: &str, map: &Path, poses: &Path, repeats: u32) -> Result<Gr
 }
 
 /// Runs the suite and prints the table (or JSON); `Ok(false)` when a case failed.
-pub fn run(dir: &Path, repeats: u32, json: bool) -> Result<bool> {
+pub fn run(cli: AstarTestCli) -> Result<bool> {
+    let AstarTestCli { dir, repeats, json } = cli;
     let mut grids = Vec::new();
-    for (name, map, poses) in suite_grids(dir)? {
+    for (name, map, poses) in suite_grids(&dir)? {
         grids.push(run_grid(&name, &map, &poses, repeats)?);
     }
     let all_passed = grids.iter().all(|g| g.passed == g.cases);

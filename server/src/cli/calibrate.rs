@@ -2,6 +2,7 @@
 //! fitted per wheel and direction, summarised over runs as the seed report's Table I.
 
 use super::sim_robot::SimRobot;
+use super::RobotCli;
 use anyhow::{bail, Result};
 use mbot_firmware::calibration::{
     fit_wheel, sweep_duties, FitConfig, SweepPoint, WheelCalibration, WheelStats,
@@ -73,9 +74,21 @@ fn truth(m: &MotorParams) -> [f64; 4] {
     [m.m_pos, m.b_pos, m.m_neg, m.b_neg]
 }
 
+/// `botlab calibrate`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct CalibrateCli {
+    #[command(flatten)]
+    robot: RobotCli,
+    /// Repeat the sweep this many times for the mean and variance.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=100))]
+    runs: u32,
+}
+
 /// Runs the sweeps and prints Table I; `Ok(false)` when a fitted value misses the truth by more
 /// than 5 %.
-pub fn run(runs: usize, seed: u64, json: bool) -> Result<bool> {
+pub fn run(cli: CalibrateCli) -> Result<bool> {
+    cli.robot.require_sim()?;
+    let (runs, seed, json) = (cli.runs as usize, cli.robot.seed, cli.robot.json);
     let mut fits = Vec::with_capacity(runs);
     for r in 0..runs {
         fits.push(sweep(seed.wrapping_add(r as u64))?);

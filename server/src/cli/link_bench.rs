@@ -4,7 +4,7 @@
 //! the latency from the server stamping a velocity command to the emulated Pico's tick that
 //! applies it, the telemetry the server takes in, and the server's CPU.
 
-use super::{cpu_seconds, http_request, ChildGuard};
+use super::{cpu_seconds, http_request, ChildGuard, MeasureCli};
 use anyhow::{bail, ensure, Context, Result};
 use serde::Serialize;
 use serde_json::Value;
@@ -35,8 +35,16 @@ struct Latency {
     max: f64,
 }
 
-/// Runs the benchmark for `seconds`.
-pub fn run(seconds: f64, json: bool) -> Result<bool> {
+/// `botlab link-bench`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct LinkBenchCli {
+    #[command(flatten)]
+    measure: MeasureCli,
+}
+
+/// Runs the benchmark for `--seconds`.
+pub fn run(cli: LinkBenchCli) -> Result<bool> {
+    let MeasureCli { seconds, json } = cli.measure;
     ensure!(
         seconds.is_finite() && (1.0..=600.0).contains(&seconds),
         "--seconds must be 1…600"

@@ -19,6 +19,42 @@ pub mod step_response;
 pub mod vision_bench;
 pub mod ws_bench;
 
+/// How long a benchmark on a child server measures, and how it reports.
+#[derive(clap::Args, Debug)]
+pub struct MeasureCli {
+    /// How long to measure, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Which robot the robot tools drive, and how they report.
+#[derive(clap::Args, Debug)]
+pub struct RobotCli {
+    /// Use the simulated robot (the real one comes with the serial link).
+    #[arg(long)]
+    pub sim: bool,
+    /// Seed of the simulator's noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl RobotCli {
+    /// Refuses anything but the simulated robot, which is all the robot tools drive so far.
+    pub fn require_sim(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.sim,
+            "only the simulated robot is supported so far: pass --sim"
+        );
+        Ok(())
+    }
+}
+
 /// A child process, killed and reaped when dropped: a benchmark's server or emulator.
 pub struct ChildGuard(pub std::process::Child);
 

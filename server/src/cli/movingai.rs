@@ -5,8 +5,20 @@ use anyhow::{bail, Context, Result};
 use robot_core::eval::Summary;
 use robot_core::planning::{movingai, Planner};
 use serde::Serialize;
-use std::path::Path;
+use std::path::PathBuf;
 use std::time::Instant;
+
+/// `botlab movingai`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct MovingaiCli {
+    /// The `.map` grid.
+    map: PathBuf,
+    /// The `.scen` scenarios.
+    scen: PathBuf,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
 
 /// Relative length error above which a scenario counts as a mismatch.
 const TOLERANCE: f64 = 1e-4;
@@ -27,10 +39,11 @@ struct Report {
 }
 
 /// Runs the scenarios and prints the summary; `Ok(false)` on a mismatch.
-pub fn run(map: &Path, scen: &Path, json: bool) -> Result<bool> {
-    let grid = movingai::parse_map(&read_text(map)?)
+pub fn run(cli: MovingaiCli) -> Result<bool> {
+    let MovingaiCli { map, scen, json } = cli;
+    let grid = movingai::parse_map(&read_text(&map)?)
         .with_context(|| format!("{}: invalid Moving AI map", map.display()))?;
-    let scenarios = movingai::parse_scenarios(&read_text(scen)?, &grid)
+    let scenarios = movingai::parse_scenarios(&read_text(&scen)?, &grid)
         .with_context(|| format!("{}: invalid scenario file", scen.display()))?;
     if scenarios.is_empty() {
         bail!("{}: no scenarios", scen.display());

@@ -3,6 +3,7 @@
 //! the wheels, gyrodometry and the IMU's heading, all computed from the same telemetry.
 
 use super::sim_robot::SimRobot;
+use super::RobotCli;
 use anyhow::Result;
 use mbot_firmware::odometry::{HeadingSource, Kinematics, Odometry, OdometryConfig, OdometryInput};
 use mbot_firmware::protocol::Message;
@@ -130,14 +131,45 @@ fn experiment(
     }
 }
 
+/// Floors of the simulated robot.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum FloorKind {
+    Carpet,
+    Slippery,
+}
+
+impl FloorKind {
+    fn floor(self) -> Floor {
+        match self {
+            FloorKind::Slippery => Floor::slippery(),
+            FloorKind::Carpet => Floor::carpet(),
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            FloorKind::Slippery => "slippery",
+            FloorKind::Carpet => "carpet",
+        }
+    }
+}
+
+/// `botlab odometry-test`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct OdometryTestCli {
+    #[command(flatten)]
+    robot: RobotCli,
+    /// The floor the simulated robot drives on.
+    #[arg(long, value_enum, default_value_t = FloorKind::Slippery)]
+    floor: FloorKind,
+}
+
 /// Runs both experiments; `Ok(false)` unless gyrodometry's heading error beats odometry's in
 /// the turn.
-pub fn run(slippery: bool, seed: u64, json: bool) -> Result<bool> {
-    let floor = if slippery {
-        Floor::slippery()
-    } else {
-        Floor::carpet()
-    };
+pub fn run(cli: OdometryTestCli) -> Result<bool> {
+    cli.robot.require_sim()?;
+    let (seed, json) = (cli.robot.seed, cli.robot.json);
+    let floor = cli.floor.floor();
     let experiments = [
         experiment(
             "straight 1 m",
@@ -162,7 +194,7 @@ pub fn run(slippery: bool, seed: u64, json: bool) -> Result<bool> {
         println!("{}", serde_json::to_string(&experiments)?);
         return Ok(ok);
     }
-    let floor_name = if slippery { "slippery" } else { "carpet" };
+    let floor_name = cli.floor.name();
     println!("Odometry on the simulated robot ({floor_name} floor); each run stops when the wheels' odometry says it is there.");
     for e in &experiments {
         println!(

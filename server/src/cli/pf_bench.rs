@@ -10,8 +10,39 @@ use robot_core::logs::LcmChannels;
 use robot_core::scan::pose_at;
 use robot_core::slam::SlamConfig;
 use serde::Serialize;
-use std::path::Path;
+use std::path::PathBuf;
 use std::time::Instant;
+
+/// `botlab pf-bench`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct PfBenchCli {
+    /// Particle counts, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "100,500,1000,4000,5000,10000",
+        value_parser = clap::value_parser!(u32).range(1..=1_000_000)
+    )]
+    particles: Vec<u32>,
+    /// Worker threads for the sensor model.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+    threads: u32,
+    /// The log to take the scan from.
+    #[arg(
+        long,
+        default_value = "tests/data/lcm/sweep_drive_square_10mx10m_5cm.log"
+    )]
+    log: PathBuf,
+    /// The map to score on.
+    #[arg(
+        long,
+        default_value = "tests/data/lcm/sweep_drive_square_10mx10m_5cm.map"
+    )]
+    map: PathBuf,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
 
 /// Updates timed per particle count.
 const ITERATIONS: usize = 30;
@@ -30,14 +61,10 @@ struct Report {
     results: Vec<Row>,
 }
 
-/// Runs the benchmark on scan `scan_index` of `log` against `map`.
-pub fn run(
-    log_path: &Path,
-    map_path: &Path,
-    counts: &[usize],
-    threads: usize,
-    json: bool,
-) -> Result<bool> {
+/// Runs the benchmark on the middle scan of `--log` against `--map`.
+pub fn run(cli: PfBenchCli) -> Result<bool> {
+    let (log_path, map_path, json) = (&cli.log, &cli.map, cli.json);
+    let threads = cli.threads as usize;
     let log = load_log(
         log_path,
         LcmChannels::default(),
@@ -76,7 +103,7 @@ pub fn run(
         .build()
         .context("cannot start the worker threads")?;
     let mut results = Vec::new();
-    for &particles in counts {
+    for particles in cli.particles.iter().map(|&n| n as usize) {
         let mut filter = ParticleFilter::new(robot_core::localization::ParticleFilterConfig {
             particles,
             parallel: threads > 1,

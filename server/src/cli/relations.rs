@@ -1,10 +1,7 @@
 //! `botlab relations LOG RELATIONS`: full SLAM over a CARMEN log, scored with the Freiburg
 //! benchmark's relations metric.
 
-use super::slam::{
-    grid_around, initial_pose, load_log, load_slam_config, replay, write_poses, ScanLatencyArg,
-    TruthTiming,
-};
+use super::slam::{grid_around, initial_pose, load_log, replay, ReplayCli, TruthTiming};
 use crate::files::read_text;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{parse_relations, relations_error, Summary};
@@ -18,22 +15,16 @@ use std::path::PathBuf;
 /// `SlamConfig::refine_window_m`).
 const BENCHMARK_REFINE_WINDOW_M: f64 = 0.05;
 
-/// What `botlab relations` was asked to do.
-pub struct RelationsArgs {
-    /// The CARMEN log.
-    pub log: PathBuf,
+/// `botlab relations`'s arguments. Without `--slam-config`, estimates are refined by scan
+/// matching (`refine_window_m = 0.05`).
+#[derive(clap::Args, Debug)]
+pub struct RelationsCli {
+    /// The CARMEN log (optionally .gz).
+    log: PathBuf,
     /// The relations file.
-    pub relations: PathBuf,
-    /// Particle count.
-    pub particles: Option<usize>,
-    /// A TOML file of SLAM parameters.
-    pub slam_config: Option<PathBuf>,
-    /// The scans' latency behind the odometry.
-    pub scan_latency: ScanLatencyArg,
-    /// Where to write the poses.
-    pub out_poses: Option<PathBuf>,
-    /// Print JSON.
-    pub json: bool,
+    relations: PathBuf,
+    #[command(flatten)]
+    replay: ReplayCli,
 }
 
 #[derive(Serialize)]
@@ -66,7 +57,7 @@ struct Report {
 }
 
 /// Runs `botlab relations`.
-pub fn run(args: RelationsArgs) -> Result<bool> {
+pub fn run(args: RelationsCli) -> Result<bool> {
     let (log_path, relations_path) = (&args.log, &args.relations);
     let relations = parse_relations(&read_text(relations_path)?)
         .with_context(|| format!("{}: invalid relations", relations_path.display()))?;
@@ -81,20 +72,13 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
             ..LcmChannels::default()
         },
         TruthTiming::Stamps,
-        args.scan_latency,
+        args.replay.scan_latency,
     )?;
     let log = &loaded.log;
-    let mut config = match &args.slam_config {
-        Some(path) => load_slam_config(Some(path))?,
-        None => SlamConfig {
-            refine_window_m: Some(BENCHMARK_REFINE_WINDOW_M),
-            ..SlamConfig::default()
-        },
-    };
-    if let Some(n) = args.particles {
-        config.filter.particles = n;
-    }
-    config.validate()?;
+    let config = args.replay.slam_config(SlamConfig {
+        refine_window_m: Some(BENCHMARK_REFINE_WINDOW_M),
+        ..SlamConfig::default()
+    })?;
     let map = grid_around(
         &log.odometry,
         f64::from(config.mapper.max_range_m) + 1.0,
@@ -107,9 +91,7 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
         map,
         Start::At(initial_pose(log)?),
     );
-    if let Some(path) = &args.out_poses {
-        write_poses(path, &result.replay.estimates)?;
-    }
+    args.replay.write_poses(&result.replay.estimates)?;
     let wall_s = result.wall_s + loaded.latency_wall_s;
     let error = relations_error(&result.replay.estimates, &relations).with_context(|| {
         format!(
@@ -130,7 +112,7 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
         data_s: result.data_s,
         realtime_factor: result.data_s / wall_s.max(1e-9),
     };
-    if args.json {
+    if args.replay.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(

@@ -17,42 +17,133 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// What `botlab slam` was asked to do.
-pub struct SlamArgs {
-    /// The log file (LCM or CARMEN, optionally gzip-compressed).
-    pub log: PathBuf,
-    /// The SLAM mode.
-    pub mode: SlamMode,
-    /// A `.map` to localize on (localization-only).
-    pub map: Option<PathBuf>,
-    /// The ground-truth channel of an LCM log; "none" for none.
-    pub truth: String,
-    /// The channel of another estimator's poses to score beside ours; "none" for none.
-    pub baseline: String,
-    /// Particle count.
-    pub particles: Option<usize>,
-    /// The sensor model.
-    pub sensor: SensorModelKind,
-    /// Where to write the map (`.map`, and `.png` beside it).
-    pub out_map: Option<PathBuf>,
-    /// Where to write the poses (`time_us x y theta` lines).
-    pub out_poses: Option<PathBuf>,
-    /// Start by global localization on the given map instead of at the truth.
-    pub global: bool,
-    /// A reference map to compare the built map with (occupied-cell F1).
-    pub compare_map: Option<PathBuf>,
-    /// How the truth's stamps are taken.
-    pub truth_timing: TruthTiming,
-    /// The scans' latency behind the odometry.
-    pub scan_latency: ScanLatencyArg,
-    /// Where the truth's tracked point sits on the robot.
-    pub truth_offset: TruthOffsetArg,
-    /// The frame the poses are measured in.
-    pub truth_frame: TruthFrame,
-    /// A TOML file of SLAM parameters.
+/// What `botlab slam` and `botlab relations` both take.
+#[derive(clap::Args, Debug)]
+pub struct ReplayCli {
+    /// Number of particles.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
+    pub particles: Option<u32>,
+    /// SLAM parameters (TOML, the `[runtime.slam]` table's fields; missing ones default).
+    #[arg(long)]
     pub slam_config: Option<PathBuf>,
-    /// Print JSON.
+    /// How long after they were measured the scans are stamped, relative to the odometry:
+    /// "auto" estimates it from the log's turns, or give seconds (0 keeps the clocks).
+    #[arg(long, default_value = "auto")]
+    pub scan_latency: ScanLatencyArg,
+    /// Write the poses here (`time_us x y theta` lines).
+    #[arg(long)]
+    pub out_poses: Option<PathBuf>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
     pub json: bool,
+}
+
+impl ReplayCli {
+    /// SLAM's parameters: `--slam-config`'s (or `default` without one) with `--particles`,
+    /// checked.
+    pub fn slam_config(&self, default: SlamConfig) -> Result<SlamConfig> {
+        let mut config = match &self.slam_config {
+            Some(path) => load_slam_config(Some(path))?,
+            None => default,
+        };
+        if let Some(n) = self.particles {
+            config.filter.particles = n as usize;
+        }
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Writes the poses to `--out-poses`, if given.
+    pub fn write_poses(&self, poses: &[StampedPose]) -> Result<()> {
+        match &self.out_poses {
+            Some(path) => write_poses(path, poses),
+            None => Ok(()),
+        }
+    }
+}
+
+/// SLAM modes on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Mode {
+    Full,
+    MappingOnly,
+    LocalizationOnly,
+    ActionOnly,
+}
+
+impl From<Mode> for SlamMode {
+    fn from(m: Mode) -> Self {
+        match m {
+            Mode::Full => SlamMode::Full,
+            Mode::MappingOnly => SlamMode::MappingOnly,
+            Mode::LocalizationOnly => SlamMode::LocalizationOnly,
+            Mode::ActionOnly => SlamMode::ActionOnly,
+        }
+    }
+}
+
+/// Sensor models on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Sensor {
+    LikelihoodField,
+    Endpoint,
+}
+
+impl From<Sensor> for SensorModelKind {
+    fn from(s: Sensor) -> Self {
+        match s {
+            Sensor::LikelihoodField => SensorModelKind::LikelihoodField,
+            Sensor::Endpoint => SensorModelKind::Endpoint,
+        }
+    }
+}
+
+/// `botlab slam`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct SlamCli {
+    /// The log (LCM event log or CARMEN, optionally .gz).
+    log: PathBuf,
+    /// The SLAM mode.
+    #[arg(long, value_enum, default_value_t = Mode::Full)]
+    mode: Mode,
+    /// The map to localize on (localization-only).
+    #[arg(long)]
+    map: Option<PathBuf>,
+    /// The LCM channel of ground-truth poses ("none" for none).
+    #[arg(long, default_value = "TRUE_POSE")]
+    truth: String,
+    /// The LCM channel of another estimator's poses, scored against the truth beside ours
+    /// (the course logs' staff SLAM; "none" for none).
+    #[arg(long, default_value = "SLAM_POSE")]
+    baseline: String,
+    /// The sensor model.
+    #[arg(long, value_enum, default_value_t = Sensor::LikelihoodField)]
+    sensor: Sensor,
+    /// Write the map here (.map, and .png beside it).
+    #[arg(long)]
+    out_map: Option<PathBuf>,
+    /// Localize globally on --map (particles over all free space) instead of starting at
+    /// the truth.
+    #[arg(long)]
+    global: bool,
+    /// Compare the built map with this one (occupied-cell precision, recall, F1).
+    #[arg(long)]
+    compare_map: Option<PathBuf>,
+    /// How the ground truth's stamps are taken: re-timed on the odometry's clock, spread at
+    /// a constant rate, or as logged.
+    #[arg(long, value_enum, default_value_t = TruthTiming::Odometry)]
+    truth_timing: TruthTiming,
+    /// Where the truth's tracked point sits on the robot: "auto" fits the robot's centre of
+    /// rotation from the truth's and the odometry's turns (the truth is used as logged when
+    /// the robot never turns), "none" takes the truth as the centre, or give X,Y (metres,
+    /// the centre in the truth's frame).
+    #[arg(long, default_value = "auto")]
+    truth_offset: TruthOffsetArg,
+    /// The frame the poses are measured in: the robot's start, or the truth's own.
+    #[arg(long, value_enum, default_value_t = TruthFrame::Start)]
+    truth_frame: TruthFrame,
+    #[command(flatten)]
+    replay: ReplayCli,
 }
 
 /// The outcome of replaying a log, with its timing.
@@ -458,7 +549,8 @@ struct Report {
 }
 
 /// Runs `botlab slam`.
-pub fn run(args: SlamArgs) -> Result<bool> {
+pub fn run(args: SlamCli) -> Result<bool> {
+    let mode = SlamMode::from(args.mode);
     let channel = |name: &str| (name != "none").then(|| name.to_owned());
     let channels = LcmChannels {
         truth: channel(&args.truth),
@@ -476,24 +568,25 @@ pub fn run(args: SlamArgs) -> Result<bool> {
             }
         }
     }
-    let mut loaded = load_log(&args.log, channels, args.truth_timing, args.scan_latency)?;
+    let mut loaded = load_log(
+        &args.log,
+        channels,
+        args.truth_timing,
+        args.replay.scan_latency,
+    )?;
     let truth_offset = move_truth(&mut loaded.log, args.truth_offset, &args.log);
     let initial = frame_poses(&mut loaded.log, args.truth_frame)
         .with_context(|| format!("{}", args.log.display()))?;
     let log = &loaded.log;
-    let mut config = load_slam_config(args.slam_config.as_deref())?;
-    if let Some(n) = args.particles {
-        config.filter.particles = n;
-    }
-    config.sensor.kind = args.sensor;
-    config.validate()?;
-    if args.mode == SlamMode::MappingOnly && log.truth.is_empty() {
+    let mut config = args.replay.slam_config(SlamConfig::default())?;
+    config.sensor.kind = args.sensor.into();
+    if mode == SlamMode::MappingOnly && log.truth.is_empty() {
         match args.truth.as_str() {
             "none" => bail!("mapping-only needs ground truth: name its channel with --truth"),
             channel => bail!("mapping-only needs ground truth: the log has no {channel} channel"),
         }
     }
-    let map = match (&args.map, args.mode) {
+    let map = match (&args.map, mode) {
         (Some(path), _) => read_map(path)?,
         (None, SlamMode::LocalizationOnly) => bail!("localization-only needs --map FILE"),
         (None, mode) => {
@@ -512,7 +605,7 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     if args.global && args.map.is_none() {
         bail!("--global needs --map FILE to localize on");
     }
-    if args.global && !matches!(args.mode, SlamMode::LocalizationOnly | SlamMode::Full) {
+    if args.global && !matches!(mode, SlamMode::LocalizationOnly | SlamMode::Full) {
         bail!("--global localizes: it needs --mode localization-only or full");
     }
     let start = if args.global {
@@ -520,7 +613,7 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     } else {
         Start::At(initial)
     };
-    let result = replay(log, args.mode, config, map, start);
+    let result = replay(log, mode, config, map, start);
     let wall_s = result.wall_s + loaded.latency_wall_s;
     let error = trajectory_error(&result.replay.estimates, &log.truth);
     let baseline = trajectory_error(&log.baseline, &log.truth).map(|e| BaselineError {
@@ -537,11 +630,9 @@ pub fn run(args: SlamArgs) -> Result<bool> {
     if let Some(path) = &args.out_map {
         write_map(path, &result.replay.map)?;
     }
-    if let Some(path) = &args.out_poses {
-        write_poses(path, &result.replay.estimates)?;
-    }
+    args.replay.write_poses(&result.replay.estimates)?;
     let report = Report {
-        mode: args.mode.name(),
+        mode: mode.name(),
         scans: result.replay.estimates.len(),
         skipped: result.replay.skipped,
         loops_closed: result.replay.closures,
@@ -562,7 +653,7 @@ pub fn run(args: SlamArgs) -> Result<bool> {
         data_s: result.data_s,
         realtime_factor: result.data_s / wall_s.max(1e-9),
     };
-    if args.json {
+    if args.replay.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         print_table(&report, error.as_ref());

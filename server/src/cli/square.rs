@@ -3,6 +3,7 @@
 //! errors and writes the trajectory (Fig. 4) and velocity profile (Fig. 5) as CSV and PNG.
 
 use super::sim_robot::SimRobot;
+use super::RobotCli;
 use crate::files::write_atomically;
 use crate::plot::{render, Panel};
 use anyhow::{ensure, Result};
@@ -11,7 +12,7 @@ use robot_core::geometry::{wrap_angle, Pose2};
 use robot_core::sim::SimConfig;
 use serde::Serialize;
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The controller runs every this many firmware ticks (220 Hz / 4 = 55 Hz).
 const CONTROL_EVERY_TICKS: u32 = 4;
@@ -65,8 +66,50 @@ fn distance_to_square(x: f64, y: f64) -> f64 {
     }
 }
 
+/// Motion controllers on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Controller {
+    PurePursuit,
+    Pid,
+}
+
+/// `botlab square`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct SquareCli {
+    #[command(flatten)]
+    robot: RobotCli,
+    /// The motion controller.
+    #[arg(long, value_enum, default_value_t = Controller::PurePursuit)]
+    controller: Controller,
+    /// Times round the square.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=100))]
+    laps: u32,
+    /// Top speed, m/s.
+    #[arg(long, default_value_t = 0.5)]
+    speed: f64,
+    /// Write trajectory and velocity CSV and PNG files into this directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
 /// Drives the square; `Ok(false)` when the controller did not finish it.
-pub fn run(
+pub fn run(cli: SquareCli) -> Result<bool> {
+    cli.robot.require_sim()?;
+    let kind = match cli.controller {
+        Controller::PurePursuit => ControllerKind::PurePursuit,
+        Controller::Pid => ControllerKind::Pid,
+    };
+    drive_square(
+        kind,
+        cli.laps,
+        cli.speed,
+        cli.robot.seed,
+        cli.out.as_deref(),
+        cli.robot.json,
+    )
+}
+
+fn drive_square(
     kind: ControllerKind,
     laps: u32,
     speed: f64,
@@ -231,7 +274,10 @@ mod tests {
     #[test]
     fn both_controllers_finish_the_square_on_their_dead_reckoning() {
         for kind in [ControllerKind::PurePursuit, ControllerKind::Pid] {
-            assert!(run(kind, 1, 0.5, 1, None, true).expect("runs"), "{kind:?}");
+            assert!(
+                drive_square(kind, 1, 0.5, 1, None, true).expect("runs"),
+                "{kind:?}"
+            );
         }
     }
 
@@ -244,7 +290,7 @@ mod tests {
 
     #[test]
     fn a_bad_speed_is_refused() {
-        assert!(run(ControllerKind::Pid, 1, f64::NAN, 1, None, true).is_err());
-        assert!(run(ControllerKind::Pid, 1, 5.0, 1, None, true).is_err());
+        assert!(drive_square(ControllerKind::Pid, 1, f64::NAN, 1, None, true).is_err());
+        assert!(drive_square(ControllerKind::Pid, 1, 5.0, 1, None, true).is_err());
     }
 }

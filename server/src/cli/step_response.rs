@@ -2,6 +2,7 @@
 //! only, PID only and both, measured on the true wheel speeds.
 
 use super::sim_robot::SimRobot;
+use super::RobotCli;
 use anyhow::Result;
 use mbot_firmware::protocol::ControlMode;
 use robot_core::geometry::Pose2;
@@ -106,8 +107,20 @@ fn metrics(mode: ControlMode, target: f64, samples: &[(f64, f64)]) -> Response {
     }
 }
 
+/// `botlab step-response`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct StepResponseCli {
+    #[command(flatten)]
+    robot: RobotCli,
+    /// The step, m/s.
+    #[arg(long, default_value_t = 0.5)]
+    speed: f64,
+}
+
 /// Runs the three steps and prints their figures.
-pub fn run(speed: f64, seed: u64, json: bool) -> Result<bool> {
+pub fn run(cli: StepResponseCli) -> Result<bool> {
+    cli.robot.require_sim()?;
+    let (speed, seed, json) = (cli.speed, cli.robot.seed, cli.robot.json);
     anyhow::ensure!(
         speed.is_finite() && (0.05..=0.8).contains(&speed),
         "--speed must be between 0.05 and 0.8 m/s"

@@ -4,7 +4,7 @@
 //! stream's bytes per client. Only what it measures: the course's bridge is not run here, so
 //! no figure of it is printed beside these.
 
-use super::{cpu_seconds, http_request, start_server};
+use super::{cpu_seconds, http_request, start_server, MeasureCli};
 use anyhow::{Context, Result};
 use futures_util::StreamExt;
 use robot_core::eval::Summary;
@@ -106,8 +106,22 @@ async fn client(url: String, tally: Arc<Mutex<Tally>>, until: Instant) -> Result
     Ok(())
 }
 
+/// `botlab ws-bench`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct WsBenchCli {
+    /// Number of clients.
+    #[arg(long, default_value_t = 50)]
+    clients: usize,
+    #[command(flatten)]
+    measure: MeasureCli,
+}
+
 /// Runs the benchmark.
-pub fn run(clients: usize, seconds: f64, json: bool) -> Result<bool> {
+pub fn run(cli: WsBenchCli) -> Result<bool> {
+    let WsBenchCli {
+        clients,
+        measure: MeasureCli { seconds, json },
+    } = cli;
     anyhow::ensure!((1..=1000).contains(&clients), "--clients must be 1…1000");
     anyhow::ensure!(
         seconds.is_finite() && (1.0..=600.0).contains(&seconds),
