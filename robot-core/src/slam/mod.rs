@@ -5,6 +5,7 @@
 pub mod latency;
 pub mod loop_closure;
 pub mod pose_graph;
+pub mod prepare;
 
 use crate::geometry::Pose2;
 use crate::grid::OccupancyGrid;
@@ -16,6 +17,7 @@ use crate::mapping::{Mapper, MapperConfig};
 use crate::scan::{pose_at, LidarScan, StampedPose};
 pub use latency::{estimate_scan_latency, ScanLatency, ScanLatencyConfig, ScanLatencyError};
 use loop_closure::{close_loops, LoopClosureConfig};
+pub use prepare::{prepare, Preparation, PreparedLog};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 

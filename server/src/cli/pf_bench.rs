@@ -1,14 +1,15 @@
 //! `botlab pf-bench`: the time of one full particle filter update (action model, sensor model,
 //! resampling) on a real scan and map, per particle count (the BotLab report's Table VII).
 
-use super::slam::{load_log, ScanLatencyArg, TruthTiming};
+use super::slam::load_log;
 use crate::files::read_map;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::Summary;
 use robot_core::localization::{LikelihoodField, OdometryModel, ParticleFilter, PreparedScan};
 use robot_core::logs::LcmChannels;
 use robot_core::scan::pose_at;
-use robot_core::slam::SlamConfig;
+use robot_core::slam::prepare::{ScanLatencyChoice, TruthFrame, TruthOffsetChoice, TruthTiming};
+use robot_core::slam::{Preparation, SlamConfig};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -65,13 +66,15 @@ struct Report {
 pub fn run(cli: PfBenchCli) -> Result<bool> {
     let (log_path, map_path, json) = (&cli.log, &cli.map, cli.json);
     let threads = cli.threads as usize;
-    let log = load_log(
-        log_path,
-        LcmChannels::default(),
-        TruthTiming::Odometry,
-        ScanLatencyArg::Seconds(0.0),
-    )?
-    .log;
+    let how = Preparation {
+        scan_latency: ScanLatencyChoice::Seconds(0.0),
+        truth_timing: TruthTiming::Odometry,
+        truth_offset: TruthOffsetChoice::None,
+        truth_frame: TruthFrame::Logged,
+    };
+    let log = load_log(log_path, LcmChannels::default(), &how)?
+        .prepared
+        .log;
     let map = read_map(map_path)?;
     if log.scans.len() < 2 {
         bail!(

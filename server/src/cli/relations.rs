@@ -1,12 +1,13 @@
 //! `botlab relations LOG RELATIONS`: full SLAM over a CARMEN log, scored with the Freiburg
 //! benchmark's relations metric.
 
-use super::slam::{grid_around, initial_pose, load_log, replay, ReplayCli, TruthTiming};
+use super::slam::{grid_around, load_log, replay, ReplayCli, Speed};
 use crate::files::read_text;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{parse_relations, relations_error, Summary};
 use robot_core::logs::LcmChannels;
-use robot_core::slam::{SlamConfig, SlamMode, Start};
+use robot_core::slam::prepare::{TruthFrame, TruthOffsetChoice, TruthTiming};
+use robot_core::slam::{Preparation, SlamConfig, SlamMode};
 use serde::Serialize;
 use std::path::PathBuf;
 
@@ -51,9 +52,8 @@ struct Report {
     scan_latency_s: f64,
     trans_m: MeanStd,
     rot_deg: MeanStd,
-    wall_s: f64,
-    data_s: f64,
-    realtime_factor: f64,
+    #[serde(flatten)]
+    speed: Speed,
 }
 
 /// Runs `botlab relations`.
@@ -71,10 +71,14 @@ pub fn run(args: RelationsCli) -> Result<bool> {
             baseline: None,
             ..LcmChannels::default()
         },
-        TruthTiming::Stamps,
-        args.replay.scan_latency,
+        &Preparation {
+            scan_latency: args.replay.scan_latency,
+            truth_timing: TruthTiming::Stamps,
+            truth_offset: TruthOffsetChoice::None,
+            truth_frame: TruthFrame::Start,
+        },
     )?;
-    let log = &loaded.log;
+    let log = &loaded.prepared.log;
     let config = args.replay.slam_config(SlamConfig {
         refine_window_m: Some(BENCHMARK_REFINE_WINDOW_M),
         ..SlamConfig::default()
@@ -85,14 +89,13 @@ pub fn run(args: RelationsCli) -> Result<bool> {
         0.05,
     )?;
     let result = replay(
-        log,
+        &loaded,
         SlamMode::Full,
         config,
         map,
-        Start::At(initial_pose(log)?),
+        loaded.prepared.start(),
     );
     args.replay.write_poses(&result.replay.estimates)?;
-    let wall_s = result.wall_s + loaded.latency_wall_s;
     let error = relations_error(&result.replay.estimates, &relations).with_context(|| {
         format!(
             "no relation of {} matches a scan of {}",
@@ -105,12 +108,10 @@ pub fn run(args: RelationsCli) -> Result<bool> {
         unmatched: error.unmatched,
         loops_closed: result.replay.closures,
         map_conflicts: result.replay.map_conflicts,
-        scan_latency_s: loaded.scan_latency_s,
+        scan_latency_s: loaded.prepared.scan_latency_s,
         trans_m: error.translation_m.into(),
         rot_deg: error.rotation_deg.into(),
-        wall_s,
-        data_s: result.data_s,
-        realtime_factor: result.data_s / wall_s.max(1e-9),
+        speed: result.speed,
     };
     if args.replay.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -127,11 +128,11 @@ pub fn run(args: RelationsCli) -> Result<bool> {
             report.rot_deg.std
         );
         println!(
-            "scans {:.0} ms behind the odometry; wall {:.1} s (the latency estimate included) for {:.1} s of data: {:.1}× real time",
+            "scans {:.0} ms behind the odometry; wall {:.1} s (the log's preparation included) for {:.1} s of data: {:.1}× real time",
             report.scan_latency_s * 1e3,
-            report.wall_s,
-            report.data_s,
-            report.realtime_factor
+            report.speed.wall_s,
+            report.speed.data_s,
+            report.speed.realtime_factor
         );
     }
     Ok(true)

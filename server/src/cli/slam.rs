@@ -4,14 +4,17 @@
 use crate::files::{read_bytes, read_map, read_text, write_atomically};
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{
-    fit_truth_offset, map_agreement, trajectory_error, MapAgreement, TrajectoryError,
+    map_agreement, trajectory_error, MapAgreement, TrajectoryError, TruthOffset,
 };
-use robot_core::geometry::{Point2, Pose2};
+use robot_core::geometry::Pose2;
 use robot_core::grid::OccupancyGrid;
 use robot_core::localization::SensorModelKind;
-use robot_core::logs::{read_log, LcmChannels, RobotLog};
-use robot_core::scan::{pose_at, reframe, StampedPose};
-use robot_core::slam::{self, ScanLatencyConfig, SlamConfig, SlamMode, Start};
+use robot_core::logs::{read_log, LcmChannels};
+use robot_core::scan::{reframe, StampedPose};
+use robot_core::slam::prepare::{
+    Note, ScanLatencyChoice, TruthFrame, TruthOffsetChoice, TruthTiming,
+};
+use robot_core::slam::{self, Preparation, PreparedLog, SlamConfig, SlamMode, Start};
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -29,7 +32,7 @@ pub struct ReplayCli {
     /// How long after they were measured the scans are stamped, relative to the odometry:
     /// "auto" estimates it from the log's turns, or give seconds (0 keeps the clocks).
     #[arg(long, default_value = "auto")]
-    pub scan_latency: ScanLatencyArg,
+    pub scan_latency: ScanLatencyChoice,
     /// Write the poses here (`time_us x y theta` lines).
     #[arg(long)]
     pub out_poses: Option<PathBuf>,
@@ -131,34 +134,24 @@ pub struct SlamCli {
     compare_map: Option<PathBuf>,
     /// How the ground truth's stamps are taken: re-timed on the odometry's clock, spread at
     /// a constant rate, or as logged.
-    #[arg(long, value_enum, default_value_t = TruthTiming::Odometry)]
-    truth_timing: TruthTiming,
+    #[arg(long, value_enum, default_value_t = TimingArg::Odometry)]
+    truth_timing: TimingArg,
     /// Where the truth's tracked point sits on the robot: "auto" fits the robot's centre of
     /// rotation from the truth's and the odometry's turns (the truth is used as logged when
     /// the robot never turns), "none" takes the truth as the centre, or give X,Y (metres,
     /// the centre in the truth's frame).
     #[arg(long, default_value = "auto")]
-    truth_offset: TruthOffsetArg,
+    truth_offset: TruthOffsetChoice,
     /// The frame the poses are measured in: the robot's start, or the truth's own.
-    #[arg(long, value_enum, default_value_t = TruthFrame::Start)]
-    truth_frame: TruthFrame,
+    #[arg(long, value_enum, default_value_t = FrameArg::Start)]
+    truth_frame: FrameArg,
     #[command(flatten)]
     replay: ReplayCli,
 }
 
-/// The outcome of replaying a log, with its timing.
-pub struct TimedReplay {
-    /// What SLAM produced.
-    pub replay: slam::Replay,
-    /// Time spent in SLAM, seconds.
-    pub wall_s: f64,
-    /// Time the log's scans span, seconds.
-    pub data_s: f64,
-}
-
 /// How the ground truth's stamps are taken.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TruthTiming {
+enum TimingArg {
     /// Each run of the truth's motion timed by the same run of the odometry (falls back to
     /// the constant rate when the runs do not pair up).
     Odometry,
@@ -168,9 +161,19 @@ pub enum TruthTiming {
     Stamps,
 }
 
+impl From<TimingArg> for TruthTiming {
+    fn from(t: TimingArg) -> Self {
+        match t {
+            TimingArg::Odometry => TruthTiming::Odometry,
+            TimingArg::ConstantRate => TruthTiming::ConstantRate,
+            TimingArg::Stamps => TruthTiming::Stamps,
+        }
+    }
+}
+
 /// The frame the poses are measured in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum TruthFrame {
+enum FrameArg {
     /// The truth's own frame: SLAM starts at the truth's pose, the baseline is moved there.
     Logged,
     /// The frame of the robot's start, where SLAM and the baseline start at the origin: the
@@ -178,218 +181,84 @@ pub enum TruthFrame {
     Start,
 }
 
-impl TruthFrame {
-    fn name(self) -> &'static str {
-        match self {
-            TruthFrame::Logged => "logged",
-            TruthFrame::Start => "start",
+impl From<FrameArg> for TruthFrame {
+    fn from(f: FrameArg) -> Self {
+        match f {
+            FrameArg::Logged => TruthFrame::Logged,
+            FrameArg::Start => TruthFrame::Start,
         }
     }
 }
 
-/// How long after they were measured the scans are stamped, relative to the odometry.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ScanLatencyArg {
-    /// Estimated from the log: the odometry's turns against the scans' (`auto`).
-    Auto,
-    /// Given, seconds.
-    Seconds(f64),
-}
-
-impl std::str::FromStr for ScanLatencyArg {
-    type Err = String;
-
-    fn from_str(text: &str) -> Result<Self, String> {
-        if text == "auto" {
-            return Ok(Self::Auto);
-        }
-        match text.parse::<f64>() {
-            Ok(s) if s.is_finite() && s.abs() <= MAX_SCAN_LATENCY_S => Ok(Self::Seconds(s)),
-            _ => Err(format!(
-                "expected \"auto\" or seconds within ±{MAX_SCAN_LATENCY_S}, got {text:?}"
-            )),
-        }
-    }
-}
-
-/// Where the ground truth's tracked point sits on the robot.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum TruthOffsetArg {
-    /// At the centre of rotation: the truth as logged (`none`).
-    None,
-    /// Fitted from the truth's and the odometry's turns (`auto`).
-    Auto,
-    /// The centre of rotation at this point of the truth's frame (`X,Y`, metres).
-    At(Point2),
-}
-
-impl std::str::FromStr for TruthOffsetArg {
-    type Err = String;
-
-    fn from_str(text: &str) -> Result<Self, String> {
-        match text {
-            "none" => return Ok(Self::None),
-            "auto" => return Ok(Self::Auto),
-            _ => {}
-        }
-        let parts: Vec<Option<f64>> = text
-            .split(',')
-            .map(|p| {
-                p.trim()
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|v| v.abs() <= MAX_TRUTH_OFFSET_M)
-            })
-            .collect();
-        match parts[..] {
-            [Some(x), Some(y)] => Ok(Self::At(Point2::new(x, y))),
-            _ => Err(format!(
-                "expected \"none\", \"auto\" or X,Y in metres within ±1, got {text:?}"
-            )),
-        }
-    }
-}
-
-/// The largest offset of the truth's tracked point from the centre of rotation, metres.
-const MAX_TRUTH_OFFSET_M: f64 = 1.0;
-/// How far from 1 the odometry's scale may be fitted for the offset to be believed.
-const MAX_ODOMETRY_SCALE_ERROR: f64 = 0.1;
-
-/// The truth's steps the offset is fitted over, µs.
-const TRUTH_OFFSET_STEP_US: i64 = 400_000;
-
-/// Moves the truth onto the robot's centre of rotation as `offset` says; returns the offset
-/// applied (`None`: the truth as logged).
-pub fn move_truth(log: &mut RobotLog, offset: TruthOffsetArg, path: &Path) -> Option<Point2> {
-    let offset_m = match offset {
-        TruthOffsetArg::None => return None,
-        TruthOffsetArg::At(p) => p,
-        TruthOffsetArg::Auto => {
-            // The report says there is no truth to compare with.
-            if log.truth.is_empty() {
-                return None;
-            }
-            let Some(fit) = fit_truth_offset(&log.truth, &log.odometry, TRUTH_OFFSET_STEP_US)
-            else {
-                eprintln!(
-                    "{}: the truth's offset cannot be fitted (too few turns); the truth is used as logged",
-                    path.display()
-                );
-                return None;
-            };
-            let fitted = format!(
-                "({:.4}, {:.4}) m in the truth's frame (fitted over {} turns; odometry scale {:.4})",
-                fit.offset_m.x, fit.offset_m.y, fit.turns, fit.odometry_scale
-            );
-            // A fit this far out, or one that needs the odometry this far off scale, is one
-            // of a truth whose timing does not match the odometry's.
-            if fit.offset_m.x.abs().max(fit.offset_m.y.abs()) > MAX_TRUTH_OFFSET_M
-                || (fit.odometry_scale - 1.0).abs() > MAX_ODOMETRY_SCALE_ERROR
-            {
-                eprintln!(
-                    "{}: implausible centre of rotation {fitted}; the truth is used as logged",
-                    path.display()
-                );
-                return None;
-            }
-            eprintln!(
-                "{}: the robot's centre of rotation is at {fitted}",
-                path.display()
-            );
-            fit.offset_m
-        }
-    };
-    log.move_truth(offset_m);
-    Some(offset_m)
-}
-
-/// A given latency beyond this is taken for a mistake, seconds.
-const MAX_SCAN_LATENCY_S: f64 = 2.0;
-
-/// A log read for replay, its odometry on the scans' clock.
+/// A log read and prepared for replay.
 pub struct LoadedLog {
-    /// The log.
-    pub log: RobotLog,
-    /// The scans' latency the odometry was delayed by, seconds.
-    pub scan_latency_s: f64,
-    /// Time spent estimating it, seconds.
-    pub latency_wall_s: f64,
+    /// The log as SLAM replays it.
+    pub prepared: PreparedLog,
+    /// Time spent preparing it (the scan latency's estimate, mostly), seconds.
+    pub prepare_wall_s: f64,
 }
 
-/// Reads a log (LCM `channels`, or CARMEN), naming the file in errors: the odometry delayed by
-/// the scans' `latency`, then the ground truth re-timed by `timing` (`Odometry` puts it on the
-/// odometry's clock, which is now the scans'; the others keep it on its own).
-pub fn load_log(
-    path: &Path,
-    channels: LcmChannels,
-    timing: TruthTiming,
-    latency: ScanLatencyArg,
-) -> Result<LoadedLog> {
+/// What a note of the preparation says, in the command's words.
+fn describe(note: &Note) -> String {
+    let fitted = |fit: &TruthOffset| {
+        format!(
+            "({:.4}, {:.4}) m in the truth's frame (fitted over {} turns; odometry scale {:.4})",
+            fit.offset_m.x, fit.offset_m.y, fit.turns, fit.odometry_scale
+        )
+    };
+    match note {
+        Note::Log(warning) => warning.clone(),
+        Note::LatencyEstimated(e) => format!(
+            "scans stamped {:.0} ms after the odometry (from {} turning scan pairs: mean turn disagreement {:.2}° there, {:.2}° at 0 ms; --scan-latency 0 keeps the clocks)",
+            e.latency_s * 1e3,
+            e.pairs,
+            e.residual_rad.to_degrees(),
+            e.residual_at_zero_rad.to_degrees()
+        ),
+        Note::LatencyNotEstimated(e) => format!("scan latency not estimated, taken as 0: {e}"),
+        Note::TruthNotPaired(e) => e.to_string(),
+        Note::TruthRetimed {
+            by_odometry,
+            moved_us,
+        } => format!(
+            "ground truth re-timed {} (stamps moved by up to {:.3} s; --truth-timing stamps keeps them)",
+            if *by_odometry {
+                "on the odometry's clock"
+            } else {
+                "at its constant rate"
+            },
+            *moved_us as f64 * 1e-6
+        ),
+        Note::OffsetNotFitted => {
+            "the truth's offset cannot be fitted (too few turns); the truth is used as logged"
+                .into()
+        }
+        Note::OffsetImplausible(fit) => format!(
+            "implausible centre of rotation {}; the truth is used as logged",
+            fitted(fit)
+        ),
+        Note::OffsetFitted(fit) => {
+            format!("the robot's centre of rotation is at {}", fitted(fit))
+        }
+    }
+}
+
+/// Reads a log (LCM `channels`, or CARMEN) and prepares it as `how` says (robot-core's
+/// [`slam::prepare`], what the tests on real logs run), telling on stderr what the preparation
+/// did; errors name the file.
+pub fn load_log(path: &Path, channels: LcmChannels, how: &Preparation) -> Result<LoadedLog> {
     let bytes = read_bytes(path)?;
-    let mut log = read_log(&bytes, &channels)
+    let log = read_log(&bytes, &channels)
         .with_context(|| format!("{}: cannot read log", path.display()))?;
     let started = Instant::now();
-    let scan_latency_s = match latency {
-        ScanLatencyArg::Seconds(s) => s,
-        ScanLatencyArg::Auto => {
-            match slam::estimate_scan_latency(
-                &log.scans,
-                &log.odometry,
-                &ScanLatencyConfig::default(),
-            ) {
-                Ok(e) => {
-                    eprintln!(
-                        "{}: scans stamped {:.0} ms after the odometry (from {} turning scan pairs: mean turn disagreement {:.2}° there, {:.2}° at 0 ms; --scan-latency 0 keeps the clocks)",
-                        path.display(),
-                        e.latency_s * 1e3,
-                        e.pairs,
-                        e.residual_rad.to_degrees(),
-                        e.residual_at_zero_rad.to_degrees()
-                    );
-                    e.latency_s
-                }
-                Err(e) => {
-                    eprintln!(
-                        "{}: scan latency not estimated, taken as 0: {e}",
-                        path.display()
-                    );
-                    0.0
-                }
-            }
-        }
-    };
-    let latency_wall_s = started.elapsed().as_secs_f64();
-    log.delay_odometry((scan_latency_s * 1e6).round() as i64);
-    if log.truth.len() > 1 && timing != TruthTiming::Stamps {
-        let (how, moved_us) = match timing {
-            TruthTiming::Odometry => match log.retime_truth() {
-                (moved_us, None) => ("on the odometry's clock", moved_us),
-                (moved_us, Some(e)) => {
-                    eprintln!("{}: {e}", path.display());
-                    ("at its constant rate", moved_us)
-                }
-            },
-            _ => ("at its constant rate", log.retime_truth_at_constant_rate()),
-        };
-        eprintln!(
-            "{}: ground truth re-timed {how} (stamps moved by up to {:.3} s; --truth-timing stamps keeps them)",
-            path.display(),
-            moved_us as f64 * 1e-6
-        );
-    }
-    for warning in &log.warnings {
-        eprintln!("{}: {warning}", path.display());
-    }
-    if log.scans.is_empty() {
-        bail!("{}: no lidar scans", path.display());
-    }
-    if log.odometry.is_empty() {
-        bail!("{}: no odometry", path.display());
+    let prepared = slam::prepare(log, how).with_context(|| format!("{}", path.display()))?;
+    let prepare_wall_s = started.elapsed().as_secs_f64();
+    for note in &prepared.notes {
+        eprintln!("{}: {}", path.display(), describe(note));
     }
     Ok(LoadedLog {
-        log,
-        scan_latency_s,
-        latency_wall_s,
+        prepared,
+        prepare_wall_s,
     })
 }
 
@@ -432,36 +301,48 @@ pub fn grid_around(
     )?)
 }
 
-/// Runs SLAM over every scan of `log` (with loop closure in full mode), timed.
+/// How fast a replay ran against the time its log spans.
+#[derive(Serialize)]
+pub struct Speed {
+    /// Wall time, the log's preparation included, seconds.
+    pub wall_s: f64,
+    /// Time the log's scans span, seconds.
+    pub data_s: f64,
+    /// `data_s / wall_s`.
+    pub realtime_factor: f64,
+}
+
+/// The outcome of replaying a log, with its timing.
+pub struct TimedReplay {
+    /// What SLAM produced.
+    pub replay: slam::Replay,
+    /// How fast.
+    pub speed: Speed,
+}
+
+/// Runs SLAM over every scan of the log (with loop closure in full mode), timed.
 pub fn replay(
-    log: &RobotLog,
+    loaded: &LoadedLog,
     mode: SlamMode,
     config: SlamConfig,
     map: OccupancyGrid,
     start: Start,
 ) -> TimedReplay {
-    let truth = (!log.truth.is_empty()).then_some(log.truth.as_slice());
     let started = Instant::now();
-    let replay = slam::replay(&log.scans, &log.odometry, truth, mode, config, map, start);
-    let wall_s = started.elapsed().as_secs_f64();
-    let first = log.scans.first().map_or(0, |s| s.time_span_us().0);
-    let last = log.scans.last().map_or(0, |s| s.time_span_us().1);
+    let replay = loaded.prepared.replay(mode, config, map, start);
+    let wall_s = started.elapsed().as_secs_f64() + loaded.prepare_wall_s;
+    let scans = &loaded.prepared.log.scans;
+    let first = scans.first().map_or(0, |s| s.time_span_us().0);
+    let last = scans.last().map_or(0, |s| s.time_span_us().1);
+    let data_s = last.saturating_sub(first) as f64 * 1e-6;
     TimedReplay {
         replay,
-        wall_s,
-        data_s: last.saturating_sub(first) as f64 * 1e-6,
+        speed: Speed {
+            wall_s,
+            data_s,
+            realtime_factor: data_s / wall_s.max(1e-9),
+        },
     }
-}
-
-/// Where the robot starts: the ground truth at the first scan the odometry covers (the first
-/// SLAM processes) if there is truth, else the odometry.
-pub fn initial_pose(log: &RobotLog) -> Result<Pose2> {
-    let t = log
-        .first_scan_time_us()
-        .context("no scan lies within the odometry's time span")?;
-    log.truth_at_start()
-        .or_else(|| pose_at(&log.odometry, t))
-        .context("no pose at the first scan")
 }
 
 /// The odometry's trajectory moved to start at `start`, where SLAM starts.
@@ -472,27 +353,6 @@ fn dead_reckoned(odometry: &[StampedPose], start: Pose2) -> Vec<StampedPose> {
         reframe(&mut moved, first.pose.compose(start.inverse()));
     }
     moved
-}
-
-/// Puts the truth and the baseline in `frame` and returns where SLAM starts. The baseline is
-/// taken to start at the origin, as the staff SLAM's `SLAM_POSE` does.
-fn frame_poses(log: &mut RobotLog, frame: TruthFrame) -> Result<Pose2> {
-    if log.truth.is_empty() {
-        return initial_pose(log);
-    }
-    let origin = log.truth_at_start().context(
-        "the truth does not cover the first scan SLAM processes (--truth none replays without it)",
-    )?;
-    match frame {
-        TruthFrame::Start => {
-            reframe(&mut log.truth, origin);
-            Ok(Pose2::default())
-        }
-        TruthFrame::Logged => {
-            reframe(&mut log.baseline, origin.inverse());
-            Ok(origin)
-        }
-    }
 }
 
 #[derive(Serialize)]
@@ -543,9 +403,8 @@ struct Report {
     scan_latency_s: f64,
     truth_offset_m: Option<Xy>,
     truth_frame: &'static str,
-    wall_s: f64,
-    data_s: f64,
-    realtime_factor: f64,
+    #[serde(flatten)]
+    speed: Speed,
 }
 
 /// Runs `botlab slam`.
@@ -568,16 +427,15 @@ pub fn run(args: SlamCli) -> Result<bool> {
             }
         }
     }
-    let mut loaded = load_log(
-        &args.log,
-        channels,
-        args.truth_timing,
-        args.replay.scan_latency,
-    )?;
-    let truth_offset = move_truth(&mut loaded.log, args.truth_offset, &args.log);
-    let initial = frame_poses(&mut loaded.log, args.truth_frame)
-        .with_context(|| format!("{}", args.log.display()))?;
-    let log = &loaded.log;
+    let truth_frame = TruthFrame::from(args.truth_frame);
+    let how = Preparation {
+        scan_latency: args.replay.scan_latency,
+        truth_timing: args.truth_timing.into(),
+        truth_offset: args.truth_offset,
+        truth_frame,
+    };
+    let loaded = load_log(&args.log, channels, &how)?;
+    let (log, initial) = (&loaded.prepared.log, loaded.prepared.start_pose);
     let mut config = args.replay.slam_config(SlamConfig::default())?;
     config.sensor.kind = args.sensor.into();
     if mode == SlamMode::MappingOnly && log.truth.is_empty() {
@@ -611,10 +469,9 @@ pub fn run(args: SlamCli) -> Result<bool> {
     let start = if args.global {
         Start::Global
     } else {
-        Start::At(initial)
+        loaded.prepared.start()
     };
-    let result = replay(log, mode, config, map, start);
-    let wall_s = result.wall_s + loaded.latency_wall_s;
+    let result = replay(&loaded, mode, config, map, start);
     let error = trajectory_error(&result.replay.estimates, &log.truth);
     let baseline = trajectory_error(&log.baseline, &log.truth).map(|e| BaselineError {
         channel: args.baseline.clone(),
@@ -646,12 +503,13 @@ pub fn run(args: SlamCli) -> Result<bool> {
         max_pos_m: error.map(|e| e.max_pos_m),
         baseline,
         map_agreement: agreement,
-        scan_latency_s: loaded.scan_latency_s,
-        truth_offset_m: truth_offset.map(|p| Xy { x: p.x, y: p.y }),
-        truth_frame: args.truth_frame.name(),
-        wall_s,
-        data_s: result.data_s,
-        realtime_factor: result.data_s / wall_s.max(1e-9),
+        scan_latency_s: loaded.prepared.scan_latency_s,
+        truth_offset_m: loaded
+            .prepared
+            .truth_offset_m
+            .map(|p| Xy { x: p.x, y: p.y }),
+        truth_frame: truth_frame.name(),
+        speed: result.speed,
     };
     if args.replay.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -699,11 +557,11 @@ fn print_table(r: &Report, error: Option<&TrajectoryError>) {
         );
     }
     println!(
-        "scans {:.0} ms behind the odometry; wall {:.2} s (the latency estimate included) for {:.1} s of data: {:.1}× real time",
+        "scans {:.0} ms behind the odometry; wall {:.2} s (the log's preparation included) for {:.1} s of data: {:.1}× real time",
         r.scan_latency_s * 1e3,
-        r.wall_s,
-        r.data_s,
-        r.realtime_factor
+        r.speed.wall_s,
+        r.speed.data_s,
+        r.speed.realtime_factor
     );
 }
 
@@ -719,56 +577,6 @@ pub fn write_map(path: &Path, map: &OccupancyGrid) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use robot_core::scan::{Beam, LidarScan};
-
-    /// A robot at rest at `at` in the truth's frame, with odometry and a baseline at the
-    /// origin, and one scan at 100 ms.
-    fn resting_log(at: Pose2, truth_from_us: i64) -> RobotLog {
-        let stamped = |time_us, pose| StampedPose { time_us, pose };
-        RobotLog {
-            scans: vec![LidarScan {
-                time_us: 100_000,
-                beams: vec![Beam {
-                    range_m: 1.0,
-                    angle_rad: 0.0,
-                    time_us: 100_000,
-                }],
-                max_range_m: 10.0,
-            }],
-            odometry: vec![
-                stamped(0, Pose2::default()),
-                stamped(200_000, Pose2::default()),
-            ],
-            truth: vec![
-                stamped(truth_from_us, at),
-                stamped(truth_from_us + 200_000, at),
-            ],
-            baseline: vec![stamped(100_000, Pose2::default())],
-            warnings: Vec::new(),
-        }
-    }
-
-    #[test]
-    fn the_start_frame_moves_the_truth_to_the_origin_and_the_logged_one_the_baseline_to_it() {
-        let at = Pose2::new(1.0, 2.0, 0.5);
-        let mut log = resting_log(at, 0);
-        assert_eq!(
-            frame_poses(&mut log, TruthFrame::Start).ok(),
-            Some(Pose2::default())
-        );
-        let p = log.truth[0].pose;
-        assert!(p.x.abs() + p.y.abs() + p.theta.abs() < 1e-12, "{p:?}");
-        assert_eq!(log.baseline[0].pose, Pose2::default());
-
-        let mut log = resting_log(at, 0);
-        assert_eq!(frame_poses(&mut log, TruthFrame::Logged).ok(), Some(at));
-        assert_eq!(log.truth[0].pose, at);
-        let b = log.baseline[0].pose;
-        assert!(
-            (b.x - 1.0).abs() + (b.y - 2.0).abs() + (b.theta - 0.5).abs() < 1e-12,
-            "{b:?}"
-        );
-    }
 
     #[test]
     fn the_grid_covers_the_odometry_moved_to_slam_s_start() {
@@ -787,42 +595,6 @@ mod tests {
         assert_eq!(moved[0].pose, start);
         let p = moved[1].pose;
         assert!(p.x.abs() < 1e-12 && (p.y - 1.0).abs() < 1e-12, "{p:?}");
-    }
-
-    #[test]
-    fn a_truth_that_begins_long_after_the_start_gives_no_frame() {
-        let mut log = resting_log(Pose2::new(1.0, 2.0, 0.5), 1_500_000);
-        let err = frame_poses(&mut log, TruthFrame::Start).expect_err("no truth at the start");
-        assert!(err.to_string().contains("--truth none"), "{err}");
-        let mut log = resting_log(Pose2::new(1.0, 2.0, 0.5), 0);
-        log.truth.clear();
-        assert_eq!(
-            frame_poses(&mut log, TruthFrame::Start).ok(),
-            Some(Pose2::default())
-        );
-    }
-
-    #[test]
-    fn truth_offset_is_none_auto_or_a_point() {
-        assert_eq!("none".parse(), Ok(TruthOffsetArg::None));
-        assert_eq!("auto".parse(), Ok(TruthOffsetArg::Auto));
-        assert_eq!(
-            "0.02,-0.01".parse(),
-            Ok(TruthOffsetArg::At(Point2::new(0.02, -0.01)))
-        );
-        for bad in ["", "0.02", "1,2,3", "x,0", "5,0", "NaN,0"] {
-            assert!(bad.parse::<TruthOffsetArg>().is_err(), "{bad:?}");
-        }
-    }
-
-    #[test]
-    fn scan_latency_is_auto_or_bounded_seconds() {
-        assert_eq!("auto".parse(), Ok(ScanLatencyArg::Auto));
-        assert_eq!("0.135".parse(), Ok(ScanLatencyArg::Seconds(0.135)));
-        assert_eq!("-0.05".parse(), Ok(ScanLatencyArg::Seconds(-0.05)));
-        for bad in ["", "fast", "NaN", "inf", "2.5", "-3"] {
-            assert!(bad.parse::<ScanLatencyArg>().is_err(), "{bad:?}");
-        }
     }
 
     #[test]
