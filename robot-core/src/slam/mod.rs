@@ -11,7 +11,7 @@ use crate::geometry::Pose2;
 use crate::grid::OccupancyGrid;
 use crate::localization::{
     EndpointModel, LikelihoodField, OdometryModel, OdometryModelConfig, Particle, ParticleFilter,
-    ParticleFilterConfig, PreparedScan, SensorModelConfig, SensorModelKind,
+    ParticleFilterConfig, PreparedScan, SensorModel, SensorModelConfig, SensorModelKind,
 };
 use crate::mapping::{Mapper, MapperConfig};
 use crate::scan::{pose_at, LidarScan, StampedPose};
@@ -349,42 +349,42 @@ impl Slam {
                     c.beam_stride,
                     c.max_range_m,
                 );
-                match &self.field {
-                    Some(field) => {
-                        let mean =
-                            self.filter
-                                .update(last_odom, odom, &prepared, &self.motion, field);
-                        // Only a cloud settled around a known start has an estimate the map
-                        // can disagree with.
-                        let conflict = last
-                            .zip(self.config.map_conflict_below_nats)
-                            .filter(|_| !self.global)
-                            .and_then(|((previous, _), below)| {
-                                (field.mean_beam_log_likelihood(mean, &prepared) < below
-                                    && self.filter.spread_m() < SETTLED_SPREAD_M)
-                                    .then(|| previous.pose.compose(last_odom.between(odom)))
-                            });
-                        let corrected = match (conflict, self.config.refine_window_m) {
-                            (Some(predicted), _) => {
-                                self.conflicts += 1;
-                                Some(predicted)
-                            }
-                            (None, Some(w)) => Some(field.refine(mean, &prepared, w, w / 10.0)),
-                            (None, None) => None,
-                        };
-                        match corrected {
-                            Some(pose) => {
-                                self.filter.shift(mean, pose);
-                                pose
-                            }
-                            None => mean,
+                // The field is kept exactly when it is the configured model (and the mode
+                // localizes); the endpoint model reads the map as it is now.
+                let sensor = match &self.field {
+                    Some(field) => ScanModel::LikelihoodField(field),
+                    None => ScanModel::Endpoint(EndpointModel::new(&self.map, c)),
+                };
+                let mean = self
+                    .filter
+                    .update(last_odom, odom, &prepared, &self.motion, &sensor);
+                // Only the likelihood field says how well the map explains a scan, and only a
+                // cloud settled around a known start has an estimate the map can disagree
+                // with.
+                let corrected = self.field.as_ref().and_then(|field| {
+                    let conflict = last
+                        .zip(self.config.map_conflict_below_nats)
+                        .filter(|_| !self.global)
+                        .and_then(|((previous, _), below)| {
+                            (field.mean_beam_log_likelihood(mean, &prepared) < below
+                                && self.filter.spread_m() < SETTLED_SPREAD_M)
+                                .then(|| previous.pose.compose(last_odom.between(odom)))
+                        });
+                    match (conflict, self.config.refine_window_m) {
+                        (Some(predicted), _) => {
+                            self.conflicts += 1;
+                            Some(predicted)
                         }
+                        (None, Some(w)) => Some(field.refine(mean, &prepared, w, w / 10.0)),
+                        (None, None) => None,
                     }
-                    None => {
-                        let endpoint = EndpointModel::new(&self.map, c);
-                        self.filter
-                            .update(last_odom, odom, &prepared, &self.motion, &endpoint)
+                });
+                match corrected {
+                    Some(pose) => {
+                        self.filter.shift(mean, pose);
+                        pose
                     }
+                    None => mean,
                 }
             }
         };
@@ -403,6 +403,24 @@ impl Slam {
         }
         self.last = Some((estimate, odom));
         Ok(estimate)
+    }
+}
+
+/// The sensor model the particles are weighed with, as `SensorModelConfig::kind` chose it:
+/// one model behind [`SensorModel`] for the filter, whichever it is.
+enum ScanModel<'a> {
+    /// The likelihood field SLAM keeps up to date with its map.
+    LikelihoodField(&'a LikelihoodField),
+    /// The course's endpoint model on the map as it is.
+    Endpoint(EndpointModel<'a>),
+}
+
+impl SensorModel for ScanModel<'_> {
+    fn log_likelihood(&self, pose: Pose2, scan: &PreparedScan) -> f64 {
+        match self {
+            ScanModel::LikelihoodField(field) => field.log_likelihood(pose, scan),
+            ScanModel::Endpoint(endpoint) => endpoint.log_likelihood(pose, scan),
+        }
     }
 }
 
@@ -527,9 +545,13 @@ mod tests {
     }
 
     fn run(mode: SlamMode, map: OccupancyGrid) -> (Vec<f64>, Slam) {
+        run_with(mode, SlamConfig::default(), map)
+    }
+
+    fn run_with(mode: SlamMode, config: SlamConfig, map: OccupancyGrid) -> (Vec<f64>, Slam) {
         let world = world();
         let (truth, odom) = drive();
-        let mut slam = Slam::new(mode, SlamConfig::default(), map, truth[0].pose);
+        let mut slam = Slam::new(mode, config, map, truth[0].pose);
         let errors = truth
             .iter()
             .map(|t| {
@@ -574,6 +596,22 @@ mod tests {
             &world(),
             "localization-only must not change the map"
         );
+    }
+
+    #[test]
+    fn the_endpoint_model_localizes_on_the_true_map_too() {
+        let mut config = SlamConfig::default();
+        config.sensor.kind = SensorModelKind::Endpoint;
+        let (errors, slam) = run_with(SlamMode::LocalizationOnly, config, world());
+        let worst = errors.iter().cloned().fold(0.0, f64::max);
+        assert!(worst < 0.05, "localization error up to {worst} m");
+        let (action, _) = run(SlamMode::ActionOnly, empty_map());
+        let last = errors.last().copied().unwrap_or(f64::INFINITY);
+        assert!(
+            action.last().is_some_and(|&a| last < a),
+            "{last} m, odometry alone {action:?}"
+        );
+        assert_eq!(slam.map(), &world(), "the map is left alone");
     }
 
     #[test]
