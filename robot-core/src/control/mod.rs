@@ -26,8 +26,9 @@ mod scenarios;
 pub use pid_follower::{PidFollower, PidFollowerConfig, PidGains};
 pub use pure_pursuit::{PurePursuit, PurePursuitConfig};
 
-use crate::geometry::Pose2;
+use crate::geometry::{wrap_angle, Pose2};
 use mbot_firmware::bounds::{check, OutOfRange};
+use path::Track;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_4, FRAC_PI_6};
 use thiserror::Error;
@@ -281,6 +282,82 @@ impl Phase {
         } else {
             Phase::Reached
         }
+    }
+}
+
+/// What both followers keep of the path they follow.
+#[derive(Debug, Clone)]
+struct Following {
+    track: Option<Track>,
+    phase: Phase,
+    /// Index into the track's stops of the next one to reach.
+    next_stop: usize,
+    turning_in_place: bool,
+    /// The last command; it outlives paths, so a new path mid-motion does not jerk the robot.
+    smoother: Smoother,
+}
+
+impl Following {
+    fn idle() -> Self {
+        Self {
+            track: None,
+            phase: Phase::Idle,
+            next_stop: 0,
+            turning_in_place: false,
+            smoother: Smoother::default(),
+        }
+    }
+
+    /// Drops the path: idle, zero command.
+    fn clear(&mut self) {
+        self.track = None;
+        self.phase = Phase::Idle;
+        self.next_stop = 0;
+        self.turning_in_place = false;
+    }
+
+    /// Follows `track` from its start (idle without one).
+    fn start(&mut self, track: Option<Track>) {
+        self.clear();
+        self.track = track;
+        if self.track.is_some() {
+            self.phase = Phase::Tracking;
+        }
+    }
+
+    /// The phase to act in for this input: `None` for a pose or time step the followers cannot
+    /// act on, as for no path.
+    fn acting(&self, pose: Pose2, dt_s: f64) -> Option<Phase> {
+        (valid_input(pose, dt_s) && matches!(self.phase, Phase::Tracking | Phase::Aligning))
+            .then_some(self.phase)
+    }
+
+    /// The command out of the follower's `raw` one, and where it is on its path.
+    fn command(
+        &mut self,
+        raw: Option<BodyCommand>,
+        dt_s: f64,
+        limits: &MotionLimits,
+    ) -> (BodyCommand, FollowStatus) {
+        let command = match raw {
+            Some(raw) => self.smoother.apply(raw, control_step_s(dt_s), limits),
+            None => self.smoother.stop(),
+        };
+        (command, self.phase.status())
+    }
+
+    /// While aligning at the goal, the heading error left to its heading; `None` once within
+    /// `tolerance_rad`, and the goal latched reached.
+    fn align_error(&mut self, pose: Pose2, tolerance_rad: f64) -> Option<f64> {
+        if self.phase != Phase::Aligning {
+            return None;
+        }
+        let error = wrap_angle(self.track.as_ref()?.final_heading_rad() - pose.theta);
+        if error.abs() <= tolerance_rad {
+            self.phase = Phase::Reached;
+            return None;
+        }
+        Some(error)
     }
 }
 

@@ -9,8 +9,7 @@
 use super::path::Track;
 use super::{
     clamp_abs, control_step_s, heading_scaled, stop_speed_cap_mps, turn_in_place, turn_rate_capped,
-    valid_input, ApproachConfig, BodyCommand, FollowStatus, MotionLimits, PathError, Phase,
-    Smoother,
+    ApproachConfig, BodyCommand, FollowStatus, Following, MotionLimits, PathError, Phase,
 };
 use crate::geometry::{wrap_angle, Pose2};
 use mbot_firmware::bounds::{check, OutOfRange};
@@ -91,16 +90,11 @@ impl Default for PidFollowerConfig {
 #[derive(Debug, Clone)]
 pub struct PidFollower {
     config: PidFollowerConfig,
-    track: Option<Track>,
-    phase: Phase,
+    following: Following,
     /// Index of the waypoint driven at.
     target: usize,
-    /// Index into the track's stops of the next one to reach.
-    next_stop: usize,
-    turning_in_place: bool,
     distance_pid: Pid,
     heading_pid: Pid,
-    smoother: Smoother,
 }
 
 impl PidFollower {
@@ -110,12 +104,8 @@ impl PidFollower {
             distance_pid: Pid::new(config.distance_pid.clone(), false),
             heading_pid: Pid::new(config.heading_pid.clone(), true),
             config,
-            track: None,
-            phase: Phase::Idle,
+            following: Following::idle(),
             target: 0,
-            next_stop: 0,
-            turning_in_place: false,
-            smoother: Smoother::default(),
         }
     }
 
@@ -128,54 +118,43 @@ impl PidFollower {
     /// idles. A path with a non-finite pose is refused and the follower idles.
     pub fn set_path(&mut self, path: &[Pose2]) -> Result<(), PathError> {
         self.clear();
-        self.track = Track::new(
+        let track = Track::new(
             path,
             self.config.approach.corner_angle_rad,
             self.config.simplify_tolerance_m,
         )?;
-        if self.track.is_some() {
-            self.phase = Phase::Tracking;
-        }
+        self.following.start(track);
         Ok(())
     }
 
     /// Drops the path: idle, zero command.
     pub fn clear(&mut self) {
-        self.track = None;
-        self.phase = Phase::Idle;
+        self.following.clear();
         self.target = 0;
-        self.next_stop = 0;
-        self.turning_in_place = false;
         self.distance_pid.reset();
         self.heading_pid.reset();
     }
 
     /// Where the follower is on its path.
     pub fn status(&self) -> FollowStatus {
-        self.phase.status()
+        self.following.phase.status()
     }
 
     /// The command for the robot at `pose` (map frame), `dt_s` after the previous update.
     pub fn update(&mut self, pose: Pose2, dt_s: f64) -> (BodyCommand, FollowStatus) {
-        if !valid_input(pose, dt_s) {
-            return (self.smoother.stop(), self.status());
-        }
+        let phase = self.following.acting(pose, dt_s);
         let dt_s = control_step_s(dt_s);
-        let raw = match self.phase {
-            Phase::Idle | Phase::Reached => None,
-            Phase::Tracking => self.track_path(pose, dt_s),
-            Phase::Aligning => self.align(pose, dt_s),
+        let raw = match phase {
+            Some(Phase::Tracking) => self.track_path(pose, dt_s),
+            Some(_) => self.align(pose, dt_s),
+            None => None,
         };
-        let command = match raw {
-            Some(raw) => self.smoother.apply(raw, dt_s, &self.config.limits),
-            None => self.smoother.stop(),
-        };
-        (command, self.status())
+        self.following.command(raw, dt_s, &self.config.limits)
     }
 
     /// Drives at the current waypoint; at the goal, hands over to [`Self::align`].
     fn track_path(&mut self, pose: Pose2, dt_s: f64) -> Option<BodyCommand> {
-        let track = self.track.as_ref()?;
+        let track = self.following.track.as_ref()?;
         let approach = &self.config.approach;
         let position = pose.position();
         let stops = track.stops();
@@ -183,7 +162,7 @@ impl PidFollower {
         while self.target < last {
             let waypoint = track.point(self.target);
             let distance_m = position.distance_to(waypoint);
-            let is_stop = self.target == stops[self.next_stop];
+            let is_stop = self.target == stops[self.following.next_stop];
             let arrived = if is_stop {
                 distance_m <= approach.corner_tolerance_m
             } else {
@@ -194,7 +173,7 @@ impl PidFollower {
                 break;
             }
             if is_stop {
-                self.next_stop += 1;
+                self.following.next_stop += 1;
                 self.distance_pid.reset();
             }
             // The heading error jumps to the next waypoint's bearing.
@@ -205,17 +184,18 @@ impl PidFollower {
         let waypoint = track.point(self.target);
         let distance_m = position.distance_to(waypoint);
         if self.target == last && distance_m <= approach.goal_tolerance_m {
-            self.phase = Phase::at_goal(approach);
+            self.following.phase = Phase::at_goal(approach);
             self.heading_pid.reset();
             return self.align(pose, dt_s);
         }
-        let stop = stops[self.next_stop];
+        let stop = stops[self.following.next_stop];
         let remaining_m = distance_m + (track.arc_m(stop) - track.arc_m(self.target));
         let heading_error =
             wrap_angle((waypoint.y - position.y).atan2(waypoint.x - position.x) - pose.theta);
-        self.turning_in_place = turn_in_place(self.turning_in_place, heading_error, approach);
+        self.following.turning_in_place =
+            turn_in_place(self.following.turning_in_place, heading_error, approach);
         let limits = &self.config.limits;
-        let vx_mps = if self.turning_in_place {
+        let vx_mps = if self.following.turning_in_place {
             // Restart the loop cleanly when driving resumes.
             self.distance_pid.reset();
             0.0
@@ -236,15 +216,9 @@ impl PidFollower {
 
     /// Turns in place to the goal's heading; `None` (and latched) once there.
     fn align(&mut self, pose: Pose2, dt_s: f64) -> Option<BodyCommand> {
-        if self.phase != Phase::Aligning {
-            return None;
-        }
-        let final_heading = self.track.as_ref()?.final_heading_rad();
-        let error = wrap_angle(final_heading - pose.theta);
-        if error.abs() <= self.config.approach.heading_tolerance_rad {
-            self.phase = Phase::Reached;
-            return None;
-        }
+        let error = self
+            .following
+            .align_error(pose, self.config.approach.heading_tolerance_rad)?;
         let wz_radps = turn_rate_capped(
             self.heading_pid.update(error, dt_s),
             error,
@@ -393,6 +367,9 @@ mod tests {
         follower.update(Pose2::new(0.0, 0.0, 0.0), 0.02);
         // The start is passed at once; the next target is the corner itself.
         assert_eq!(follower.target, 1);
-        assert_eq!(follower.track.as_ref().map(|t| t.last_index()), Some(2));
+        assert_eq!(
+            follower.following.track.as_ref().map(|t| t.last_index()),
+            Some(2)
+        );
     }
 }

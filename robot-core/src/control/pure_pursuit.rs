@@ -9,9 +9,8 @@
 
 use super::path::Track;
 use super::{
-    control_step_s, heading_scaled, stop_speed_cap_mps, turn_in_place, turn_rate_capped,
-    valid_input, ApproachConfig, BodyCommand, FollowStatus, MotionLimits, PathError, Phase,
-    Smoother,
+    heading_scaled, stop_speed_cap_mps, turn_in_place, turn_rate_capped, ApproachConfig,
+    BodyCommand, FollowStatus, Following, MotionLimits, PathError, Phase,
 };
 use crate::geometry::{wrap_angle, Pose2};
 use mbot_firmware::bounds::{check, OutOfRange};
@@ -50,14 +49,9 @@ impl Default for PurePursuitConfig {
 #[derive(Debug, Clone)]
 pub struct PurePursuit {
     config: PurePursuitConfig,
-    track: Option<Track>,
-    phase: Phase,
+    following: Following,
     /// Arc length of the robot's projection on the path, metres; never decreases.
     progress_m: f64,
-    /// Index into the track's stops of the next one to reach.
-    next_stop: usize,
-    turning_in_place: bool,
-    smoother: Smoother,
 }
 
 impl PurePursuit {
@@ -65,12 +59,8 @@ impl PurePursuit {
     pub fn new(config: PurePursuitConfig) -> Self {
         Self {
             config,
-            track: None,
-            phase: Phase::Idle,
+            following: Following::idle(),
             progress_m: 0.0,
-            next_stop: 0,
-            turning_in_place: false,
-            smoother: Smoother::default(),
         }
     }
 
@@ -84,63 +74,49 @@ impl PurePursuit {
     /// acceleration limit carries over, so a new path mid-motion does not jerk the robot.
     pub fn set_path(&mut self, path: &[Pose2]) -> Result<(), PathError> {
         self.clear();
-        self.track = Track::new(path, self.config.approach.corner_angle_rad, 0.0)?;
-        if self.track.is_some() {
-            self.phase = Phase::Tracking;
-        }
+        let track = Track::new(path, self.config.approach.corner_angle_rad, 0.0)?;
+        self.following.start(track);
         Ok(())
     }
 
     /// Drops the path: idle, zero command.
     pub fn clear(&mut self) {
-        self.track = None;
-        self.phase = Phase::Idle;
+        self.following.clear();
         self.progress_m = 0.0;
-        self.next_stop = 0;
-        self.turning_in_place = false;
     }
 
     /// Where the follower is on its path.
     pub fn status(&self) -> FollowStatus {
-        self.phase.status()
+        self.following.phase.status()
     }
 
     /// The command for the robot at `pose` (map frame), `dt_s` after the previous update.
     pub fn update(&mut self, pose: Pose2, dt_s: f64) -> (BodyCommand, FollowStatus) {
-        if !valid_input(pose, dt_s) {
-            return (self.smoother.stop(), self.status());
-        }
-        let raw = match self.phase {
-            Phase::Idle | Phase::Reached => None,
-            Phase::Tracking => self.track_path(pose),
-            Phase::Aligning => self.align(pose),
+        let raw = match self.following.acting(pose, dt_s) {
+            Some(Phase::Tracking) => self.track_path(pose),
+            Some(_) => self.align(pose),
+            None => None,
         };
-        let command = match raw {
-            Some(raw) => self
-                .smoother
-                .apply(raw, control_step_s(dt_s), &self.config.limits),
-            None => self.smoother.stop(),
-        };
-        (command, self.status())
+        self.following.command(raw, dt_s, &self.config.limits)
     }
 
     /// Steers at the lookahead point; at the goal, hands over to [`Self::align`].
     fn track_path(&mut self, pose: Pose2) -> Option<BodyCommand> {
-        let track = self.track.as_ref()?;
+        let track = self.following.track.as_ref()?;
         let approach = &self.config.approach;
         let lookahead_m = self.config.lookahead_m.max(0.0);
         let position = pose.position();
         let stops = track.stops();
         // Corners the robot has arrived at are behind it; the next stop bounds the lookahead.
-        while self.next_stop + 1 < stops.len() {
-            let corner = stops[self.next_stop];
+        while self.following.next_stop + 1 < stops.len() {
+            let corner = stops[self.following.next_stop];
             if position.distance_to(track.point(corner)) > approach.corner_tolerance_m {
                 break;
             }
             self.progress_m = self.progress_m.max(track.arc_m(corner));
-            self.next_stop += 1;
+            self.following.next_stop += 1;
         }
-        let stop = stops[self.next_stop];
+        let stop = stops[self.following.next_stop];
         let stop_m = track.arc_m(stop);
         // Round a curve of small turns point by point, not along the chord.
         let reach_m = |progress_m: f64| {
@@ -158,7 +134,7 @@ impl PurePursuit {
             && stop_m - self.progress_m <= lookahead_m
             && position.distance_to(goal) <= approach.goal_tolerance_m;
         if at_goal {
-            self.phase = Phase::at_goal(approach);
+            self.following.phase = Phase::at_goal(approach);
             return self.align(pose);
         }
 
@@ -171,9 +147,10 @@ impl PurePursuit {
         } else {
             0.0
         };
-        self.turning_in_place = turn_in_place(self.turning_in_place, heading_error, approach);
+        self.following.turning_in_place =
+            turn_in_place(self.following.turning_in_place, heading_error, approach);
         let limits = &self.config.limits;
-        let vx_mps = if self.turning_in_place {
+        let vx_mps = if self.following.turning_in_place {
             0.0
         } else {
             let speed = (self.config.forward_gain_per_s * distance_m)
@@ -190,15 +167,9 @@ impl PurePursuit {
 
     /// Turns in place to the goal's heading; `None` (and latched) once there.
     fn align(&mut self, pose: Pose2) -> Option<BodyCommand> {
-        if self.phase != Phase::Aligning {
-            return None;
-        }
-        let final_heading = self.track.as_ref()?.final_heading_rad();
-        let error = wrap_angle(final_heading - pose.theta);
-        if error.abs() <= self.config.approach.heading_tolerance_rad {
-            self.phase = Phase::Reached;
-            return None;
-        }
+        let error = self
+            .following
+            .align_error(pose, self.config.approach.heading_tolerance_rad)?;
         let limits = &self.config.limits;
         let wz_radps = turn_rate_capped(self.config.turn_gain_per_s * error, error, limits);
         Some(BodyCommand {
@@ -258,7 +229,7 @@ mod tests {
         // Half way along the first edge the steering point is the corner, not the next edge.
         let (command, _) = pp.update(Pose2::new(0.5, 0.0, 0.0), 0.02);
         assert!(command.wz_radps.abs() < 1e-9, "{command:?}");
-        assert_eq!(pp.next_stop, 0);
+        assert_eq!(pp.following.next_stop, 0);
     }
 
     #[test]
