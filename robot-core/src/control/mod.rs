@@ -18,6 +18,7 @@
 
 pub mod pid_follower;
 pub mod pure_pursuit;
+pub mod step_response;
 
 mod path;
 #[cfg(test)]
@@ -25,6 +26,7 @@ mod scenarios;
 
 pub use pid_follower::{PidFollower, PidFollowerConfig, PidGains};
 pub use pure_pursuit::{PurePursuit, PurePursuitConfig};
+pub use step_response::{analyze_step, StepAnalysisConfig, StepError, StepMetrics};
 
 use crate::geometry::{wrap_angle, Pose2};
 use mbot_firmware::bounds::{check, OutOfRange};

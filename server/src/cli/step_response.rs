@@ -5,6 +5,7 @@ use super::sim_robot::SimRobot;
 use super::RobotCli;
 use anyhow::Result;
 use mbot_firmware::protocol::ControlMode;
+use robot_core::control::{analyze_step, StepAnalysisConfig, StepMetrics};
 use robot_core::geometry::Pose2;
 use robot_core::sim::{SimConfig, World};
 use serde::Serialize;
@@ -13,15 +14,16 @@ use serde::Serialize;
 const BEFORE_S: f64 = 0.2;
 /// Time recorded after the step, s.
 const AFTER_S: f64 = 3.0;
-/// The settling band, as a fraction of the step.
-const BAND: f64 = 0.02;
-/// A response counts as settled only if it then stays in the band at least this long, s.
-const SETTLED_FOR_S: f64 = 0.5;
+/// The true wheel speeds are noise-free: a tight band, held for half a second.
+const ANALYSIS: StepAnalysisConfig = StepAnalysisConfig {
+    band_fraction: 0.02,
+    settled_for_s: 0.5,
+};
 
 #[derive(Serialize)]
 struct Response {
     mode: &'static str,
-    rise_s: Option<f64>,
+    rise_s: f64,
     overshoot_pct: f64,
     settling_s: Option<f64>,
     steady_state_error_mps: f64,
@@ -33,7 +35,8 @@ struct Report {
     results: Vec<Response>,
 }
 
-fn respond(mode: ControlMode, speed: f64, seed: u64) -> Response {
+/// The step in `mode`, measured on the true wheel speeds.
+fn respond(mode: ControlMode, speed: f64, seed: u64) -> Result<StepMetrics> {
     let config = SimConfig {
         seed,
         lidar: None,
@@ -47,63 +50,29 @@ fn respond(mode: ControlMode, speed: f64, seed: u64) -> Response {
         World::Walls(Vec::new()),
         Pose2::new(0.0, 0.0, 0.0),
     );
-    robot.drive(0.0, 0.0);
-    robot.run_for(BEFORE_S, |_, _| {});
-    robot.drive(speed, 0.0);
-    let t0 = robot.sim.time_us();
     let body = robot.sim.config().body;
-    let mut samples = Vec::new();
-    robot.run_for(AFTER_S, |r, _| {
-        let w = r.sim.wheel_speeds_radps();
-        let (l, rt) = (
-            w[0] * f64::from(body.wheel_sign[0]),
-            w[1] * f64::from(body.wheel_sign[1]),
-        );
-        let v = (l + rt) / 2.0 * f64::from(body.wheel_radius_m);
-        samples.push(((r.sim.time_us() - t0) as f64 * 1e-6, v));
-    });
-    metrics(mode, speed, &samples)
+    let (mut t_s, mut commanded, mut measured) = (Vec::new(), Vec::new(), Vec::new());
+    for (command, seconds) in [(0.0, BEFORE_S), (speed, AFTER_S)] {
+        robot.drive(command, 0.0);
+        robot.run_for(seconds, |r, _| {
+            let w = r.sim.wheel_speeds_radps();
+            let (l, rt) = (
+                w[0] * f64::from(body.wheel_sign[0]),
+                w[1] * f64::from(body.wheel_sign[1]),
+            );
+            t_s.push(r.sim.time_us() as f64 * 1e-6);
+            commanded.push(command);
+            measured.push((l + rt) / 2.0 * f64::from(body.wheel_radius_m));
+        });
+    }
+    Ok(analyze_step(&t_s, &commanded, &measured, speed, &ANALYSIS)?)
 }
 
-fn metrics(mode: ControlMode, target: f64, samples: &[(f64, f64)]) -> Response {
-    let first = |frac: f64| {
-        samples
-            .iter()
-            .find(|(_, v)| *v >= frac * target)
-            .map(|(t, _)| *t)
-    };
-    let rise_s = first(0.9).zip(first(0.1)).map(|(b, a)| b - a);
-    let peak = samples
-        .iter()
-        .map(|(_, v)| *v)
-        .fold(f64::NEG_INFINITY, f64::max);
-    let outside = samples
-        .iter()
-        .rposition(|(_, v)| (v - target).abs() > BAND * target);
-    let end = samples.last().map_or(0.0, |(t, _)| *t);
-    let settling_s = match outside {
-        None => Some(0.0),
-        Some(i) => samples
-            .get(i + 1)
-            .map(|(t, _)| *t)
-            .filter(|t| end - t >= SETTLED_FOR_S),
-    };
-    let tail: Vec<f64> = samples
-        .iter()
-        .filter(|(t, _)| *t >= AFTER_S - 0.5)
-        .map(|(_, v)| *v)
-        .collect();
-    let mean_tail = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
-    Response {
-        mode: match mode {
-            ControlMode::FeedForward => "feed-forward",
-            ControlMode::Pid => "pid",
-            ControlMode::FeedForwardPid => "feed-forward+pid",
-        },
-        rise_s,
-        overshoot_pct: (100.0 * (peak - target) / target).max(0.0),
-        settling_s,
-        steady_state_error_mps: mean_tail - target,
+fn mode_name(mode: ControlMode) -> &'static str {
+    match mode {
+        ControlMode::FeedForward => "feed-forward",
+        ControlMode::Pid => "pid",
+        ControlMode::FeedForwardPid => "feed-forward+pid",
     }
 }
 
@@ -125,14 +94,21 @@ pub fn run(cli: StepResponseCli) -> Result<bool> {
         speed.is_finite() && (0.05..=0.8).contains(&speed),
         "--speed must be between 0.05 and 0.8 m/s"
     );
-    let results: Vec<Response> = [
+    let mut results = Vec::new();
+    for mode in [
         ControlMode::FeedForward,
         ControlMode::Pid,
         ControlMode::FeedForwardPid,
-    ]
-    .into_iter()
-    .map(|m| respond(m, speed, seed))
-    .collect();
+    ] {
+        let m = respond(mode, speed, seed)?;
+        results.push(Response {
+            mode: mode_name(mode),
+            rise_s: m.rise_time_s,
+            overshoot_pct: m.overshoot_pct,
+            settling_s: m.settling_time_s,
+            steady_state_error_mps: m.steady_state_error_mps,
+        });
+    }
     let report = Report {
         speed_mps: speed,
         results,
@@ -143,8 +119,8 @@ pub fn run(cli: StepResponseCli) -> Result<bool> {
     }
     let opt = |v: Option<f64>| v.map_or_else(|| "—".to_string(), |s| format!("{:.3}", s));
     println!(
-        "Step to {speed} m/s on the simulated robot (true wheel speeds; settling band ±{:.0}%)",
-        100.0 * BAND
+        "Step to {speed} m/s on the simulated robot (true wheel speeds; settling band ±{:.0}% of the final speed)",
+        100.0 * ANALYSIS.band_fraction
     );
     println!(
         "{:<18} {:>8} {:>12} {:>12} {:>16}",
@@ -152,9 +128,9 @@ pub fn run(cli: StepResponseCli) -> Result<bool> {
     );
     for r in &report.results {
         println!(
-            "{:<18} {:>8} {:>12.1} {:>12} {:>16.4}",
+            "{:<18} {:>8.3} {:>12.1} {:>12} {:>16.4}",
             r.mode,
-            opt(r.rise_s),
+            r.rise_s,
             r.overshoot_pct,
             opt(r.settling_s),
             r.steady_state_error_mps
@@ -174,24 +150,13 @@ mod tests {
             ControlMode::Pid,
             ControlMode::FeedForwardPid,
         ]
-        .map(|m| respond(m, 0.5, 1));
+        .map(|m| respond(m, 0.5, 1).expect("a step to measure"));
         assert!(both.steady_state_error_mps.abs() < ff.steady_state_error_mps.abs());
         assert!(both.steady_state_error_mps.abs() < pid.steady_state_error_mps.abs());
-        assert!(both.rise_s.is_some_and(|r| r < 0.3), "{:?}", both.rise_s);
-    }
-
-    #[test]
-    fn metrics_of_a_clean_first_order_step() {
-        let samples: Vec<(f64, f64)> = (0..3000)
-            .map(|k| {
-                let t = k as f64 * 0.001;
-                (t, 1.0 - (-t / 0.1).exp())
-            })
-            .collect();
-        let r = metrics(ControlMode::FeedForward, 1.0, &samples);
-        // 10–90 % rise of a first-order lag is τ·ln 9; 2 % settling is τ·ln 50.
-        assert!((r.rise_s.unwrap_or(0.0) - 0.1 * 9f64.ln()).abs() < 0.002);
-        assert!((r.settling_s.unwrap_or(0.0) - 0.1 * 50f64.ln()).abs() < 0.002);
-        assert_eq!(r.overshoot_pct, 0.0);
+        assert!(both.rise_time_s < 0.3, "{both:?}");
+        assert!(
+            both.onset_s >= BEFORE_S,
+            "the step starts after the rest: {both:?}"
+        );
     }
 }
