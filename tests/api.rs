@@ -1,6 +1,8 @@
 //! System tests of `botlab serve`: each test starts the real binary on a free loopback port
 //! (the simulated MBot in the built-in maze, 10× real time unless said otherwise) and drives it
-//! through its REST API and its WebSocket, as the dashboard would.
+//! through its REST API and its WebSocket, as the dashboard would. What a request alone shows
+//! (bodies refused, codes, limits, the token) is tested in-process, next to the handlers in
+//! `server/src/api/`.
 
 #[path = "support/mod.rs"]
 #[allow(dead_code)]
@@ -8,7 +10,7 @@ mod support;
 
 use serde_json::{json, Value};
 use std::time::{Duration, Instant};
-use support::{http, serve_refused, MapCopy, Server, WsClient, WsMsg, WsRefused};
+use support::{http, serve_refused, MapCopy, Reply, Server, WsClient, WsMsg, WsRefused};
 
 /// The robot's start in the maze (map frame == world frame in simulation).
 const START: (f64, f64) = (0.305, 0.305);
@@ -98,6 +100,42 @@ impl TextMap {
         let row = ((y - self.origin.1) / self.resolution_m).floor() as usize;
         self.cells[row * self.width + col]
     }
+}
+
+/// Asserts a 4xx refusal with this code.
+#[track_caller]
+fn assert_refused(r: &Reply, code: &str) {
+    assert!(
+        (400..500).contains(&r.status),
+        "4xx: {} {}",
+        r.status,
+        r.text()
+    );
+    assert_eq!(r.error_code(), code, "{}", r.text());
+}
+
+/// Sends the robot to the far corner and waits until it has driven 10 cm.
+async fn under_way_to_the_far_corner(server: &Server, start: (f64, f64, f64)) {
+    let r = server.goal(FAR_CORNER.0, FAR_CORNER.1).await;
+    r.assert_ok();
+    server
+        .wait_for("the robot to be under way", secs(10.0), |s| {
+            s["navigation"]["state"] == "following"
+                && distance(pose(&s["truth"]), (start.0, start.1)) > 0.1
+        })
+        .await;
+}
+
+/// After `settle_ms`, two statuses half a second apart: the robot's truth moved less than 5 mm
+/// between them.
+async fn stands_still(server: &Server, settle_ms: u64) -> (Value, Value) {
+    tokio::time::sleep(Duration::from_millis(settle_ms)).await;
+    let a = server.status().await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let b = server.status().await;
+    let (ta, tb) = (pose(&a["truth"]), pose(&b["truth"]));
+    assert!(moved(ta, tb) < 0.005, "the robot stopped: {ta:?} → {tb:?}");
+    (a, b)
 }
 
 /// The next map frame (keyframe or delta), skipping everything else.
@@ -192,13 +230,7 @@ async fn a_goal_outside_the_map_is_refused_within_a_second() {
         }
         break (r, took);
     };
-    assert!(
-        (400..500).contains(&r.status),
-        "4xx: {} {}",
-        r.status,
-        r.text()
-    );
-    assert_eq!(r.error_code(), "goal_outside_map", "{}", r.text());
+    assert_refused(&r, "goal_outside_map");
     assert!(took < secs(1.0));
     let s = server.status().await;
     assert_eq!(s["navigation"]["state"], "idle", "nothing to follow: {s}");
@@ -247,210 +279,9 @@ async fn a_goal_on_a_mapped_wall_is_refused_with_the_planners_code() {
     // Give the planner time to pick up the map (it refreshes every 0.5 s of robot time).
     tokio::time::sleep(Duration::from_millis(300)).await;
     let r = server.goal(wall.0, wall.1).await;
-    assert!(
-        (400..500).contains(&r.status),
-        "4xx: {} {}",
-        r.status,
-        r.text()
-    );
-    assert_eq!(r.error_code(), "goal_in_collision", "{}", r.text());
+    assert_refused(&r, "goal_in_collision");
     let s = server.status().await;
     assert_eq!(s["navigation"]["state"], "idle", "{s}");
-}
-
-// ---------------------------------------------------------------------------------------------
-// Bad input
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn invalid_goal_bodies_are_refused_with_the_error_shape_and_change_nothing() {
-    let server = Server::start();
-    let before = server.ready().await;
-    // (what, body, content type, status, code as docs/api.md lists them)
-    let json = Some("application/json");
-    let cases = [
-        (
-            "malformed JSON",
-            r#"{"x":1,"y":1"#,
-            json,
-            400,
-            "malformed_json",
-        ),
-        (
-            "an unknown field",
-            r#"{"x":1,"y":1,"z":3}"#,
-            json,
-            400,
-            "invalid_body",
-        ),
-        (
-            "a string for a number",
-            r#"{"x":"1","y":1}"#,
-            json,
-            400,
-            "invalid_body",
-        ),
-        (
-            "a number beyond f64",
-            r#"{"x":1e999,"y":1}"#,
-            json,
-            400,
-            "malformed_json",
-        ),
-        ("a missing field", r#"{"x":1}"#, json, 400, "invalid_body"),
-        ("not an object", r#"[1,1]"#, json, 400, "invalid_body"),
-        (
-            "a wrong content type",
-            r#"{"x":1,"y":1}"#,
-            Some("text/plain"),
-            415,
-            "expected_json",
-        ),
-        (
-            "no content type",
-            r#"{"x":1,"y":1}"#,
-            None,
-            415,
-            "expected_json",
-        ),
-    ];
-    for (what, body, content_type, status, code) in cases {
-        let headers: Vec<(&str, &str)> = content_type
-            .map(|c| ("Content-Type", c))
-            .into_iter()
-            .collect();
-        let r = server
-            .request("POST", "/api/goal", &headers, body.as_bytes())
-            .await;
-        assert_eq!(r.status, status, "{what}: {}", r.text());
-        assert_eq!(r.error_code(), code, "{what}: {}", r.text());
-    }
-    let after = server.status().await;
-    assert_eq!(after["navigation"]["state"], "idle", "no goal: {after}");
-    assert_eq!(after["teleop"], false, "{after}");
-    assert_eq!(after["estop"], false, "{after}");
-    assert!(
-        moved(pose(&after["truth"]), pose(&before["truth"])) < 1e-3,
-        "the robot did not move: {before} → {after}"
-    );
-    assert_eq!(server.get("/api/map.map").await.status, 200);
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_body_over_64_kib_is_refused_with_413() {
-    let server = Server::start();
-    server.ready().await;
-    let body = format!(r#"{{"x":1,"y":1,"pad":"{}"}}"#, "a".repeat(70 * 1024));
-    let r = server.post("/api/goal", &body).await;
-    assert_eq!(r.status, 413, "{}", r.text());
-    r.error_code();
-    let teleop = format!(r#"{{"vx":0.1,"wz":0{}}}"#, " ".repeat(70 * 1024));
-    let r = server.post("/api/teleop", &teleop).await;
-    assert_eq!(r.status, 413, "{}", r.text());
-    r.error_code();
-    let s = server.status().await;
-    assert_eq!(s["navigation"]["state"], "idle", "{s}");
-    assert_eq!(s["teleop"], false, "{s}");
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn gains_outside_the_bounds_are_refused_and_the_gains_stay() {
-    let server = Server::start();
-    server.ready().await;
-    let before = server.get("/api/pid").await;
-    assert_eq!(before.status, 200, "{}", before.text());
-    let before = before.json();
-    for (what, kp) in [("too large", json!(1000.0)), ("negative", json!(-0.5))] {
-        let mut gains = before.clone();
-        gains["firmware"]["wheel"]["kp"] = kp;
-        let r = server.put("/api/pid", &gains.to_string()).await;
-        assert_eq!(r.status, 400, "wheel kp {what}: {}", r.text());
-        r.error_code();
-    }
-    let mut slow = before.clone();
-    slow["motion"]["pure_pursuit"]["limits"]["max_speed_mps"] = json!(-1.0);
-    let r = server.put("/api/pid", &slow.to_string()).await;
-    assert_eq!(r.status, 400, "a negative speed limit: {}", r.text());
-    r.error_code();
-    for (path, value) in [
-        ("motion.pure_pursuit.forward_gain_per_s", json!(-1e308)),
-        ("motion.pid.heading_pid.kp", json!(1e308)),
-        ("motion.pure_pursuit.lookahead_m", json!(0.0)),
-        ("firmware.accel_mps2", json!(1e9)),
-    ] {
-        let mut gains = before.clone();
-        let mut field = &mut gains;
-        for key in path.split('.') {
-            field = &mut field[key];
-        }
-        *field = value;
-        let r = server.put("/api/pid", &gains.to_string()).await;
-        assert_eq!(r.status, 400, "{path}: {}", r.text());
-        assert_eq!(r.error_code(), "invalid_gains");
-        let message = r.json()["error"]["message"]
-            .as_str()
-            .unwrap_or("")
-            .to_string();
-        assert!(message.starts_with(path), "{path}: {message}");
-    }
-    let mut unknown = before.clone();
-    unknown["firmware"]["wheel"]["kq"] = json!(1.0);
-    let r = server.put("/api/pid", &unknown.to_string()).await;
-    assert_eq!(r.status, 400, "an unknown gain: {}", r.text());
-    r.error_code();
-    // Nothing reached the firmware: the gains read back unchanged, also after a moment.
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let after = server.get("/api/pid").await.json();
-    assert_eq!(after, before, "gains unchanged");
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_unknown_endpoint_is_a_404_json_error() {
-    let server = Server::start();
-    for (method, path) in [("GET", "/api/nope"), ("POST", "/api/nope/deeper")] {
-        let r = server
-            .request(method, path, &[("Content-Type", "application/json")], b"{}")
-            .await;
-        assert_eq!(r.status, 404, "{method} {path}: {}", r.text());
-        assert_eq!(r.error_code(), "not_found");
-    }
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_wrong_method_is_a_405_json_error() {
-    let server = Server::start();
-    for (method, path) in [
-        ("GET", "/api/goal"),
-        ("POST", "/api/status"),
-        ("DELETE", "/api/pid"),
-    ] {
-        let r = server.request(method, path, &[], b"").await;
-        assert_eq!(r.status, 405, "{method} {path}: {}", r.text());
-        r.error_code();
-    }
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn teleop_beyond_the_limits_is_refused_and_the_robot_stays() {
-    let server = Server::start();
-    let before = server.ready().await;
-    for body in [
-        r#"{"vx":5,"wz":0}"#,
-        r#"{"vx":-0.9,"wz":0}"#,
-        r#"{"vx":0,"wz":40}"#,
-        r#"{"vx":0.1}"#,
-        r#"{"vx":0.1,"wz":1e999}"#,
-    ] {
-        let r = server.post("/api/teleop", body).await;
-        assert_eq!(r.status, 400, "{body}: {}", r.text());
-        r.error_code();
-    }
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let after = server.status().await;
-    assert_eq!(after["teleop"], false, "{after}");
-    assert!(
-        moved(pose(&after["truth"]), pose(&before["truth"])) < 1e-3,
-        "the robot did not move: {before} → {after}"
-    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -482,12 +313,8 @@ async fn teleop_drives_the_robot_and_the_deadman_stops_it_half_a_second_later() 
     assert!(after < secs(1.5), "the deadman fired after {after:?}");
     assert_eq!(stopped["navigation"]["state"], "idle", "{stopped}");
     // Let it brake, then it must stand still.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let a = server.status().await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let b = server.status().await;
-    let (ta, tb) = (pose(&a["truth"]), pose(&b["truth"]));
-    assert!(moved(ta, tb) < 0.005, "the robot stopped: {ta:?} → {tb:?}");
+    let (a, b) = stands_still(&server, 300).await;
+    let tb = pose(&b["truth"]);
     // SLAM's estimate of a robot at rest still jitters by millimetres and milliradians.
     assert!(
         moved(pose(&a["pose"]), pose(&b["pose"])) < 0.02,
@@ -503,14 +330,7 @@ async fn the_estop_cancels_the_goal_stops_the_motors_and_refuses_commands_until_
     let start = pose(&server.ready().await["truth"]);
     let mut ws = server.ws();
     ws.send_text(r#"{"subscribe":["telemetry"]}"#);
-    let r = server.goal(FAR_CORNER.0, FAR_CORNER.1).await;
-    r.assert_ok();
-    server
-        .wait_for("the robot to be under way", secs(10.0), |s| {
-            s["navigation"]["state"] == "following"
-                && distance(pose(&s["truth"]), (start.0, start.1)) > 0.1
-        })
-        .await;
+    under_way_to_the_far_corner(&server, start).await;
     let r = server.post_empty("/api/estop").await;
     let engaged = Instant::now();
     r.assert_ok();
@@ -548,12 +368,7 @@ async fn the_estop_cancels_the_goal_stops_the_motors_and_refuses_commands_until_
         );
     }
     // And the robot stands still.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let a = server.status().await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let b = server.status().await;
-    let (ta, tb) = (pose(&a["truth"]), pose(&b["truth"]));
-    assert!(moved(ta, tb) < 0.005, "the robot stopped: {ta:?} → {tb:?}");
+    stands_still(&server, 300).await;
     // Goals and teleop are refused while it is engaged.
     let r = server.goal(FAR_CORNER.0, FAR_CORNER.1).await;
     assert_eq!(r.status, 409, "a goal during the e-stop: {}", r.text());
@@ -609,14 +424,7 @@ async fn releasing_the_estop_does_not_move_the_robot() {
 async fn cancelling_a_goal_stops_the_robot() {
     let server = Server::start();
     let start = pose(&server.ready().await["truth"]);
-    let r = server.goal(FAR_CORNER.0, FAR_CORNER.1).await;
-    r.assert_ok();
-    server
-        .wait_for("the robot to be under way", secs(10.0), |s| {
-            s["navigation"]["state"] == "following"
-                && distance(pose(&s["truth"]), (start.0, start.1)) > 0.1
-        })
-        .await;
+    under_way_to_the_far_corner(&server, start).await;
     let r = server.delete("/api/goal").await;
     r.assert_ok();
     assert_eq!(r.json()["ok"], true);
@@ -626,12 +434,7 @@ async fn cancelling_a_goal_stops_the_robot() {
         })
         .await;
     assert_eq!(s["navigation"]["by"], "user", "{s}");
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let a = server.status().await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    let b = server.status().await;
-    let (ta, tb) = (pose(&a["truth"]), pose(&b["truth"]));
-    assert!(moved(ta, tb) < 0.005, "the robot stopped: {ta:?} → {tb:?}");
+    let (_, b) = stands_still(&server, 500).await;
     assert_eq!(b["contacts"], 0, "{b}");
     // Cancelling with nothing to cancel is fine too.
     let r = server.delete("/api/goal").await;
@@ -798,60 +601,6 @@ async fn the_map_downloads_as_course_map_png_pgm_and_yaml() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_uploaded_map_switches_slam_to_localization_and_garbage_is_refused() {
-    let server = Server::start();
-    server.ready().await;
-    let garbage = server
-        .request("PUT", "/api/map", &[], b"this is not a map\n1 2 3\n")
-        .await;
-    assert_eq!(garbage.status, 400, "{}", garbage.text());
-    assert_eq!(garbage.error_code(), "invalid_map");
-    let truncated = server
-        .request("PUT", "/api/map", &[], b"0 0 10 10 0.05\n1 2 3\n")
-        .await;
-    assert_eq!(truncated.status, 400, "{}", truncated.text());
-    assert_eq!(truncated.error_code(), "invalid_map");
-    assert_eq!(server.status().await["slam"]["mode"], "full", "unchanged");
-    let map = server.get("/api/map.map").await;
-    assert_eq!(map.status, 200);
-    assert!(map.body.len() > 64 * 1024, "bigger than the JSON limit");
-    let r = server
-        .request(
-            "PUT",
-            "/api/map",
-            &[("Content-Type", "text/plain")],
-            &map.body,
-        )
-        .await;
-    r.assert_ok();
-    let v = r.json();
-    assert_eq!(v["ok"], true, "{v}");
-    assert_eq!(v["slam_mode"], "localization-only", "{v}");
-    assert_eq!(
-        (v["width"].as_u64(), v["height"].as_u64()),
-        (Some(200), Some(200))
-    );
-    server
-        .wait_for("localization-only in the status", secs(3.0), |s| {
-            s["slam"]["mode"] == "localization-only"
-        })
-        .await;
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_map_with_microscopic_cells_is_refused_and_slam_carries_on() {
-    let server = Server::start();
-    server.ready().await;
-    // 1e-5 m cells: accepted before, with 580 MB of grid and a SLAM thread that never came back.
-    let r = server
-        .request("PUT", "/api/map", &[], b"0 0 2 2 0.00001\n0 0\n0 0\n")
-        .await;
-    assert_eq!(r.status, 400, "{}", r.text());
-    assert_eq!(r.error_code(), "invalid_map");
-    assert_eq!(server.status().await["slam"]["mode"], "full", "unchanged");
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_flood_of_global_localizations_does_not_stop_slam_from_processing_scans() {
     let server = Server::start();
     server.ready().await;
@@ -924,34 +673,6 @@ async fn a_config_value_out_of_range_stops_serve_naming_the_field() {
     );
     assert!(!out.stdout.contains("listening"), "it listened");
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_map_upload_that_is_not_utf8_is_refused_with_the_error_shape() {
-    let server = Server::start();
-    server.ready().await;
-    let r = server
-        .request("PUT", "/api/map", &[], b"\xff\xfe 0 10 10 0.05\n")
-        .await;
-    assert_eq!(r.status, 400, "{}", r.text());
-    let code = r.error_code();
-    assert!(
-        code == "invalid_map" || code == "invalid_body",
-        "a body code: {code}"
-    );
-    assert_eq!(server.status().await["slam"]["mode"], "full", "unchanged");
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_map_upload_over_16_mib_is_refused_with_413_and_the_error_shape() {
-    let server = Server::start();
-    server.ready().await;
-    let mut body = b"0 0 3000 3000 0.05\n".to_vec();
-    body.resize(17 * 1024 * 1024, b'0');
-    let r = server.request("PUT", "/api/map", &[], &body).await;
-    assert_eq!(r.status, 413, "{}", r.text());
-    r.error_code();
-    assert_eq!(server.status().await["slam"]["mode"], "full", "unchanged");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -1366,34 +1087,6 @@ async fn a_token_guards_the_api_and_the_websocket_but_not_the_page() {
         .header("content-type")
         .is_some_and(|c| c.starts_with("text/html")));
     assert!(page.text().to_ascii_lowercase().contains("<html"));
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn unknown_api_paths_need_the_token_too() {
-    let server = Server::with_args(&[
-        "--bind",
-        "127.0.0.1:0",
-        "--speed",
-        "10",
-        "--token",
-        "s3cret-0123456789",
-    ]);
-    // Without the token, /api must not tell which endpoints exist.
-    for (method, path) in [("GET", "/api/nope"), ("POST", "/api/status/x")] {
-        let r = http(server.addr, method, path, &[], b"").await;
-        assert_eq!(r.status, 401, "{method} {path}: {}", r.text());
-        assert_eq!(r.error_code(), "unauthorized");
-    }
-    let r = http(
-        server.addr,
-        "GET",
-        "/api/nope",
-        &[("Authorization", "Bearer s3cret-0123456789")],
-        b"",
-    )
-    .await;
-    assert_eq!(r.status, 404, "{}", r.text());
-    assert_eq!(r.error_code(), "not_found");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

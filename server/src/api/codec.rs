@@ -1,7 +1,9 @@
 //! Binary WebSocket frames: the map as int8 cells (a keyframe, then changed tiles), particles
-//! and lidar scans as packed little-endian f32. Layouts are in docs/api.md.
+//! and lidar scans as packed little-endian f32; and the obstacle distance field that `GET
+//! /api/map/distance` serves in the keyframe's layout. Layouts are in docs/api.md.
 
 use robot_core::grid::{OccupancyGrid, MAX_SIDE_CELLS};
+use robot_core::planning::ObstacleDistanceGrid;
 
 // Tile coordinates travel as u16.
 const _: () = assert!(MAX_SIDE_CELLS <= u16::MAX as usize);
@@ -16,6 +18,8 @@ pub const PARTICLES: u8 = 3;
 pub const SCAN: u8 = 4;
 /// A camera frame (JPEG).
 pub const CAMERA: u8 = 5;
+/// The obstacle distance field (`GET /api/map/distance`, not a WebSocket frame).
+pub const DISTANCE_FIELD: u8 = 6;
 
 /// A camera frame: header, the frame's sequence number (u32), then the JPEG's bytes.
 pub fn camera_frame(seq: u64, jpeg: &[u8]) -> Vec<u8> {
@@ -36,7 +40,33 @@ fn header(kind: u8, capacity: usize) -> Vec<u8> {
 
 /// The whole map: header (type, epoch, version, width, height, resolution, origin) and cells.
 pub fn map_keyframe(epoch: u64, version: u64, grid: &OccupancyGrid) -> Vec<u8> {
-    let mut out = header(MAP_KEYFRAME, 28 + grid.cells().len());
+    let mut out = grid_header(MAP_KEYFRAME, epoch, version, grid);
+    out.extend(grid.cells().iter().map(|&c| c as u8));
+    out
+}
+
+/// Distances the field's cells tell apart, metres: centimetres in a byte.
+const DISTANCE_STEP_M: f64 = 0.01;
+
+/// The distance from every cell of `grid` to its nearest obstacle (robot-core's exact
+/// transform, the planner's), in the keyframe's header and one byte per cell: centimetres,
+/// rounded, 255 for 2.55 m or more and on a map without obstacles.
+pub fn distance_field(epoch: u64, version: u64, grid: &OccupancyGrid) -> Vec<u8> {
+    let distances = ObstacleDistanceGrid::exact(grid);
+    let mut out = grid_header(DISTANCE_FIELD, epoch, version, grid);
+    out.extend(
+        distances
+            .distances_m()
+            .iter()
+            // A float-to-int cast saturates: +∞ is 255 too.
+            .map(|d| (d / DISTANCE_STEP_M).round() as u8),
+    );
+    out
+}
+
+/// The keyframe's header: type, epoch, version, width, height, resolution, origin.
+fn grid_header(kind: u8, epoch: u64, version: u64, grid: &OccupancyGrid) -> Vec<u8> {
+    let mut out = header(kind, 28 + grid.cells().len());
     for v in [
         epoch as u32,
         version as u32,
@@ -52,7 +82,6 @@ pub fn map_keyframe(epoch: u64, version: u64, grid: &OccupancyGrid) -> Vec<u8> {
     ] {
         out.extend_from_slice(&v.to_le_bytes());
     }
-    out.extend(grid.cells().iter().map(|&c| c as u8));
     out
 }
 
@@ -159,6 +188,25 @@ mod tests {
         assert_eq!(delta.len(), 16 + 8 + 256 + 8 + 4 * 6);
         apply_delta(&mut client, 100, &delta);
         assert_eq!(client, grid.cells());
+    }
+
+    #[test]
+    fn the_distance_field_has_the_keyframe_header_and_centimetres_to_the_nearest_wall() {
+        let mut grid = OccupancyGrid::new(300, 2, 0.05, Point2::new(-1.0, 0.0)).expect("grid");
+        grid.set(Cell::new(0, 0), 100);
+        let field = distance_field(3, 9, &grid);
+        assert_eq!(field.len(), 32 + 600);
+        assert_eq!(field[0], DISTANCE_FIELD);
+        // The header is the keyframe's but for the type byte.
+        assert_eq!(&field[4..32], &map_keyframe(3, 9, &grid)[4..32]);
+        let cells = &field[32..];
+        assert_eq!((cells[0], cells[1], cells[2]), (0, 5, 10));
+        // One cell up and one across: 5·√2 cm, rounded.
+        assert_eq!(cells[300 + 1], 7);
+        // Beyond 2.55 m, and everywhere on a map without obstacles, the byte saturates.
+        assert_eq!(cells[299], 255);
+        let empty = OccupancyGrid::new(4, 4, 0.05, Point2::default()).expect("grid");
+        assert!(distance_field(0, 0, &empty)[32..].iter().all(|&c| c == 255));
     }
 
     #[test]

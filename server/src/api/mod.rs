@@ -7,6 +7,8 @@
 mod codec;
 mod files;
 pub mod rest;
+#[cfg(test)]
+mod test_app;
 pub mod ws;
 
 use crate::config::RobotConfig;
@@ -34,6 +36,9 @@ use tower_http::timeout::TimeoutLayer;
 const JSON_LIMIT: usize = 64 * 1024;
 /// Largest `.map` upload, bytes (an 800 × 800 course map is about 2.6 MB of text).
 const MAP_LIMIT: usize = 16 * 1024 * 1024;
+/// Largest recorded step, bytes: `rest::MAX_STEP_SAMPLES` samples of three numbers as
+/// JavaScript prints them (the dashboard's 2.6 s step is about 40 KB).
+const STEP_LIMIT: usize = 256 * 1024;
 /// Longest an `/api` request may take, its body's upload included: a stalled client or a
 /// stuck robot loop frees its connection.
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(30);
@@ -325,7 +330,7 @@ async fn shape_layer_errors(res: Response) -> Response {
         StatusCode::PAYLOAD_TOO_LARGE => ApiError::new(
             StatusCode::PAYLOAD_TOO_LARGE,
             "body_too_large",
-            "the body is larger than this endpoint takes (64 KiB of JSON, 16 MiB for PUT /api/map)",
+            "the body is larger than this endpoint takes (64 KiB of JSON, 256 KiB for POST /api/step-response, 16 MiB for PUT /api/map)",
         )
         .into_response(),
         StatusCode::REQUEST_TIMEOUT => ApiError::new(
@@ -369,6 +374,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/camera", get(rest::camera))
         .route("/camera/frame.jpg", get(rest::camera_frame))
         .route("/map.map", get(rest::map_text))
+        .route("/map/distance", get(rest::map_distance))
         .route("/map.pgm", get(rest::map_pgm))
         .route("/map.yaml", get(rest::map_yaml))
         .route("/localization", post(rest::localization))
@@ -380,6 +386,15 @@ pub fn router(state: Arc<AppState>) -> Router {
             Accepts::Json,
             require_content_type,
         ))
+        .route(
+            "/step-response",
+            post(rest::step_response)
+                .route_layer(RequestBodyLimitLayer::new(STEP_LIMIT))
+                .route_layer(middleware::from_fn_with_state(
+                    Accepts::Json,
+                    require_content_type,
+                )),
+        )
         .route(
             "/map",
             put(rest::put_map)
@@ -415,4 +430,347 @@ pub fn router(state: Arc<AppState>) -> Router {
             check_host,
         ))
         .with_state(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_app::TestApp;
+    use super::*;
+    use axum::body::Body;
+
+    const TOKEN: &str = "s3cret-0123456789";
+    /// A page on another site.
+    const EVIL: &str = "http://evil.example";
+
+    #[test]
+    fn loopback_hosts_are_localhost_127_0_0_0_8_and_ipv6_s_with_any_port() {
+        for host in [
+            "localhost",
+            "LocalHost:9000",
+            "dash.localhost:8080",
+            "127.0.0.1",
+            "127.4.5.6:80",
+            "[::1]:8080",
+        ] {
+            assert!(is_loopback_host(host), "{host}");
+        }
+        for host in [
+            "evil.example",
+            "localhost.evil.example",
+            "192.168.1.20:8080",
+            "0.0.0.0:8080",
+            "[::2]",
+            "user@localhost",
+            "",
+        ] {
+            assert!(!is_loopback_host(host), "{host}");
+        }
+    }
+
+    #[test]
+    fn the_same_origin_is_the_origin_s_scheme_host_and_port_against_the_host() {
+        let to = |host: &str| {
+            Request::builder()
+                .uri("/ws")
+                .header(header::HOST, host)
+                .body(Body::empty())
+                .expect("a request")
+        };
+        let req = to("127.0.0.1:8080");
+        assert!(is_same_origin(b"http://127.0.0.1:8080", &req));
+        assert!(is_same_origin(b"https://127.0.0.1:8080", &req));
+        assert!(is_same_origin(
+            b"HTTP://127.0.0.1:8080",
+            &to("127.0.0.1:8080")
+        ));
+        for origin in [
+            "http://127.0.0.1:8081",
+            "http://localhost:8080",
+            "ws://127.0.0.1:8080",
+            "null",
+            EVIL,
+        ] {
+            assert!(!is_same_origin(origin.as_bytes(), &req), "{origin}");
+        }
+    }
+
+    #[tokio::test]
+    async fn a_loopback_server_answers_only_to_loopback_host_names() {
+        let app = TestApp::start().await;
+        for host in ["evil.example:8080", "evil.example", "192.168.1.20:8080"] {
+            for path in ["/api/status", "/", "/ws"] {
+                let r = app
+                    .request("GET", path, &[("host", host)], Body::empty())
+                    .await;
+                assert_eq!(r.error(), (403, "forbidden_host".into()), "{host} {path}");
+            }
+        }
+        for host in [
+            "localhost:8080",
+            "LocalHost:9000",
+            "127.0.0.1:8080",
+            "[::1]:8080",
+        ] {
+            let r = app
+                .request("GET", "/api/status", &[("host", host)], Body::empty())
+                .await;
+            assert_eq!(r.status, StatusCode::OK, "{host}");
+        }
+    }
+
+    #[tokio::test]
+    async fn a_network_server_answers_to_any_name_with_its_token() {
+        let app = TestApp::with(Some(TOKEN), Hosts::Any, None).await;
+        let bearer = format!("Bearer {TOKEN}");
+        let headers = [
+            ("host", "robot.lab:8080"),
+            ("authorization", bearer.as_str()),
+        ];
+        let r = app
+            .request("GET", "/api/status", &headers, Body::empty())
+            .await;
+        assert_eq!(r.status, StatusCode::OK);
+        let r = app
+            .request("GET", "/api/status", &headers[..1], Body::empty())
+            .await;
+        assert_eq!(r.error(), (401, "unauthorized".into()));
+    }
+
+    #[tokio::test]
+    async fn the_token_guards_the_api_and_the_websocket_but_not_the_page() {
+        let app = TestApp::with(Some(TOKEN), Hosts::Loopback, None).await;
+        let right = format!("Bearer {TOKEN}");
+        let query = format!("/api/status?token={TOKEN}");
+        for (what, path, auth) in [
+            ("none", "/api/status", None),
+            ("a wrong bearer", "/api/status", Some("Bearer wrong")),
+            ("a wrong query", "/api/status?token=wrong", None),
+            ("a change", "/api/estop", None),
+            ("the WebSocket", "/ws", None),
+        ] {
+            let headers: Vec<(&str, &str)> =
+                auth.map(|a| ("authorization", a)).into_iter().collect();
+            let method = if path == "/api/estop" { "POST" } else { "GET" };
+            let r = app.request(method, path, &headers, Body::empty()).await;
+            assert_eq!(r.error(), (401, "unauthorized".into()), "{what}");
+        }
+        assert_eq!(
+            app.status_with(&[("authorization", &right)]).await,
+            StatusCode::OK
+        );
+        let status = app.get(&query).await;
+        assert_eq!(status.status, StatusCode::OK);
+        assert_eq!(
+            status.json()["estop"],
+            false,
+            "the refused e-stop did nothing"
+        );
+        let page = app.get("/").await;
+        assert_eq!(page.status, StatusCode::OK);
+        assert!(page
+            .header("content-type")
+            .is_some_and(|c| c.starts_with("text/html")));
+    }
+
+    #[tokio::test]
+    async fn unknown_api_paths_need_the_token_and_are_404_with_it() {
+        let app = TestApp::with(Some(TOKEN), Hosts::Loopback, None).await;
+        for (method, path) in [("GET", "/api/nope"), ("POST", "/api/status/x")] {
+            let r = app.empty(method, path).await;
+            assert_eq!(r.error(), (401, "unauthorized".into()), "{method} {path}");
+        }
+        let bearer = format!("Bearer {TOKEN}");
+        let r = app
+            .request(
+                "GET",
+                "/api/nope",
+                &[("authorization", &bearer)],
+                Body::empty(),
+            )
+            .await;
+        assert_eq!(r.error(), (404, "not_found".into()));
+    }
+
+    #[tokio::test]
+    async fn an_unknown_endpoint_is_404_and_a_wrong_method_405_with_the_allowed_ones() {
+        let app = TestApp::start().await;
+        for (method, path) in [("GET", "/api/nope"), ("POST", "/api/nope/deeper")] {
+            let r = app.json(method, path, "{}").await;
+            assert_eq!(r.error(), (404, "not_found".into()), "{method} {path}");
+        }
+        for (method, path, allow) in [
+            ("GET", "/api/goal", "POST,DELETE"),
+            ("POST", "/api/status", "GET,HEAD"),
+            ("DELETE", "/api/pid", "GET,HEAD,PUT"),
+            ("POST", "/ws", "GET,HEAD"),
+        ] {
+            let r = app.empty(method, path).await;
+            assert_eq!(
+                r.error(),
+                (405, "method_not_allowed".into()),
+                "{method} {path}"
+            );
+            assert_eq!(r.header("allow"), Some(allow), "{method} {path}");
+        }
+    }
+
+    #[tokio::test]
+    async fn cross_origin_writes_are_refused_with_403_and_change_nothing() {
+        let app = TestApp::start().await;
+        for path in ["/api/exploration/start", "/api/slam/reset", "/api/estop"] {
+            for (content_type, body) in [
+                ("text/plain", "{}"),
+                ("application/x-www-form-urlencoded", "a=1"),
+                ("multipart/form-data; boundary=x", "--x--\r\n"),
+            ] {
+                let headers = [("origin", EVIL), ("content-type", content_type)];
+                let r = app.request("POST", path, &headers, body).await;
+                assert_eq!(
+                    r.error(),
+                    (403, "forbidden_origin".into()),
+                    "{path} {content_type}"
+                );
+            }
+            let headers = [
+                ("origin", EVIL),
+                ("sec-fetch-site", "cross-site"),
+                ("content-type", "application/json"),
+            ];
+            let r = app.request("POST", path, &headers, "{}").await;
+            assert_eq!(
+                r.error(),
+                (403, "forbidden_origin".into()),
+                "{path} cross-site JSON"
+            );
+        }
+        let s = app.status().await;
+        assert_eq!(s["estop"], false, "{s}");
+        assert_eq!(s["exploration"]["active"], false, "{s}");
+    }
+
+    #[tokio::test]
+    async fn the_page_s_own_origin_and_tools_without_one_may_write() {
+        let app = TestApp::start().await;
+        let own = [
+            ("origin", "http://127.0.0.1:8080"),
+            ("sec-fetch-site", "same-origin"),
+        ];
+        let r = app.request("POST", "/api/estop", &own, Body::empty()).await;
+        assert_eq!(r.status, StatusCode::OK);
+        assert_eq!(app.status().await["estop"], true);
+        let r = app
+            .request("DELETE", "/api/estop", &own, Body::empty())
+            .await;
+        assert_eq!(r.status, StatusCode::OK);
+        let as_localhost = [
+            ("host", "localhost:8080"),
+            ("origin", "http://localhost:8080"),
+        ];
+        let r = app
+            .request("POST", "/api/estop", &as_localhost, Body::empty())
+            .await;
+        assert_eq!(r.status, StatusCode::OK);
+        assert_eq!(
+            app.empty("DELETE", "/api/estop").await.status,
+            StatusCode::OK
+        );
+        assert_eq!(app.status().await["estop"], false);
+    }
+
+    #[tokio::test]
+    async fn a_text_or_form_post_to_a_bodyless_endpoint_is_415() {
+        let app = TestApp::start().await;
+        for content_type in ["text/plain", "application/x-www-form-urlencoded"] {
+            for path in ["/api/estop", "/api/exploration/start", "/api/slam/reset"] {
+                let r = app
+                    .request("POST", path, &[("content-type", content_type)], "a=1")
+                    .await;
+                assert_eq!(
+                    r.error(),
+                    (415, "expected_json".into()),
+                    "{path} {content_type}"
+                );
+            }
+        }
+        let r = app
+            .request(
+                "PUT",
+                "/api/map",
+                &[("content-type", "application/x-www-form-urlencoded")],
+                "a=1",
+            )
+            .await;
+        assert_eq!(r.error(), (415, "expected_text".into()));
+        let s = app.status().await;
+        assert_eq!(
+            (s["estop"].clone(), s["exploration"]["active"].clone()),
+            (false.into(), false.into())
+        );
+    }
+
+    #[tokio::test]
+    async fn a_body_over_64_kib_is_413_before_the_endpoint_acts() {
+        let app = TestApp::start().await;
+        let padded_goal = format!(r#"{{"x":1,"y":1,"pad":"{}"}}"#, "a".repeat(70 * 1024));
+        let padded_teleop = format!(r#"{{"vx":0.1,"wz":0{}}}"#, " ".repeat(70 * 1024));
+        let spaces = " ".repeat(100 * 1024);
+        for (path, body) in [
+            ("/api/goal", padded_goal),
+            ("/api/teleop", padded_teleop),
+            ("/api/estop", spaces),
+        ] {
+            let length = body.len().to_string();
+            let headers = [
+                ("content-type", "application/json"),
+                ("content-length", length.as_str()),
+            ];
+            let r = app.request("POST", path, &headers, body).await;
+            assert_eq!(r.error(), (413, "body_too_large".into()), "{path}");
+        }
+        let s = app.status().await;
+        assert_eq!(s["estop"], false, "{s}");
+        assert_eq!(s["teleop"], false, "{s}");
+    }
+
+    #[tokio::test]
+    async fn a_websocket_upgrade_from_another_origin_is_403_and_a_plain_get_400() {
+        let app = TestApp::start().await;
+        let upgrade = |origin| {
+            [
+                ("connection", "upgrade"),
+                ("upgrade", "websocket"),
+                ("sec-websocket-version", "13"),
+                ("sec-websocket-key", "dGhlIHNhbXBsZSBub25jZQ=="),
+                ("origin", origin),
+            ]
+        };
+        for origin in [EVIL, "null", "http://127.0.0.1:1"] {
+            let r = app
+                .request("GET", "/ws", &upgrade(origin), Body::empty())
+                .await;
+            assert_eq!(r.error(), (403, "forbidden_origin".into()), "{origin}");
+        }
+        let r = app.get("/ws").await;
+        assert_eq!(r.error(), (400, "websocket_expected".into()));
+    }
+
+    #[tokio::test]
+    async fn the_dashboard_is_served_and_a_missing_file_is_a_plain_404() {
+        let app = TestApp::start().await;
+        let page = app.get("/index.html").await;
+        assert_eq!(page.status, StatusCode::OK);
+        assert!(String::from_utf8_lossy(&page.body).contains("<title>botlab</title>"));
+        let script = app.get("/main.js").await;
+        assert_eq!(
+            script.header("content-type"),
+            Some("text/javascript; charset=utf-8")
+        );
+        let missing = app.get("/nope.js").await;
+        assert_eq!(missing.status, StatusCode::NOT_FOUND);
+        assert_eq!(&missing.body[..], b"not found");
+        assert_eq!(
+            app.get("/../Cargo.toml").await.status,
+            StatusCode::NOT_FOUND
+        );
+    }
 }
