@@ -50,12 +50,35 @@ export class Api {
   }
 
   /**
+   * The body of a request as JSON (or text when it is not JSON).
    * @param {string} method
    * @param {string} path
    * @param {{json?: unknown, text?: string}} [body]
    * @returns {Promise<any>}
    */
   async request(method, path, body = {}) {
+    const text = await (await this.#send(method, path, body)).text();
+    if (!text) return text;
+    try { return JSON.parse(text) ?? text; } catch { return text; }
+  }
+
+  /**
+   * The body of a `GET` as bytes.
+   * @param {string} path
+   * @returns {Promise<ArrayBuffer>}
+   */
+  async bytes(path) {
+    return (await this.#send('GET', path, {})).arrayBuffer();
+  }
+
+  /**
+   * Sends a request; a failure becomes an `ApiError`.
+   * @param {string} method
+   * @param {string} path
+   * @param {{json?: unknown, text?: string}} body
+   * @returns {Promise<Response>}
+   */
+  async #send(method, path, body) {
     /** @type {Record<string, string>} */
     const headers = {};
     if (this.token) headers.Authorization = `Bearer ${this.token}`;
@@ -74,17 +97,15 @@ export class Api {
     } catch (e) {
       throw new ApiError(0, 'network', `the server did not answer (${e instanceof Error ? e.message : e})`);
     }
+    if (response.ok) return response;
     const text = await response.text();
     /** @type {any} */
     let json = null;
-    try { json = text ? JSON.parse(text) : null; } catch { /* not JSON: reported below */ }
-    if (!response.ok) {
-      const err = new ApiError(response.status, json?.error?.code ?? `http_${response.status}`,
-        json?.error?.message ?? (text || response.statusText));
-      if (response.status === 401) this.onUnauthorized(err);
-      throw err;
-    }
-    return json ?? text;
+    try { json = text ? JSON.parse(text) : null; } catch { /* not JSON: the text is the message */ }
+    const err = new ApiError(response.status, json?.error?.code ?? `http_${response.status}`,
+      json?.error?.message ?? (text || response.statusText));
+    if (response.status === 401) this.onUnauthorized(err);
+    throw err;
   }
 
   /** @returns {Promise<Status>} */
@@ -126,6 +147,20 @@ export class Api {
   /** @param {Pose} pose */
   setPose(pose) { return this.request('POST', '/api/localization', { json: pose }); }
   globalLocalization() { return this.request('POST', '/api/localization', { json: { global: true } }); }
+
+  /** @returns {Promise<ArrayBuffer>} the obstacle distance field, for protocol.js's decodeDistanceField */
+  obstacleDistance() { return this.bytes('/api/map/distance'); }
+
+  /**
+   * The server's measures of a recorded step (422 when there is no step to measure).
+   * @param {{t: number[], cmd: number[], measured: number[]}} recording
+   * @param {number} targetMps
+   * @returns {Promise<import('./types.js').StepMetrics>}
+   */
+  stepResponse(recording, targetMps) {
+    const { t, cmd, measured } = recording;
+    return this.request('POST', '/api/step-response', { json: { target_mps: targetMps, t, cmd, measured } });
+  }
 
   /**
    * @param {string} mapText a `.map` file

@@ -68,6 +68,7 @@ const mapView = new MapView(/** @type {HTMLCanvasElement} */ (byId('map')), stat
       b.setAttribute('aria-pressed', String(/** @type {HTMLElement} */ (b).dataset.view === mode));
     }
   },
+  fetchDistanceField: () => api.obstacleDistance(),
 });
 
 /**

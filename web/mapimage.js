@@ -1,12 +1,13 @@
 // @ts-check
 /**
  * The map as a bitmap the size of the grid, north up, kept in step with keyframes and deltas
- * (only the changed tiles are repainted); and the obstacle-distance heat map, computed in the
- * page from the same grid.
+ * (only the changed tiles are repainted); and the obstacle-distance heat map, painted from the
+ * server's distance field of the same grid (`GET /api/map/distance`: robot-core's exact
+ * transform, the planner's, so the page has none of its own).
  * @module
  */
 
-import { obstacleDistanceM } from './grid.js';
+import { decodeDistanceField } from './protocol.js';
 
 /** @typedef {import('./protocol.js').GridMap} GridMap */
 /** @typedef {import('./protocol.js').CellRect} CellRect */
@@ -116,18 +117,23 @@ export function heatColour(distanceM) {
 }
 
 export class HeatImage {
-  constructor() {
+  /** @param {() => Promise<ArrayBuffer>} fetchField the server's distance field */
+  constructor(fetchField) {
+    this.fetchField = fetchField;
     /** @type {HTMLCanvasElement | OffscreenCanvas | null} */
     this.canvas = null;
     this.computedVersion = -1;
     this.computedEpoch = -1;
     this.lastComputeMs = -Infinity;
+    /** Request to painted, ms. */
     this.computeMs = 0;
+    this.pending = false;
   }
 
   /**
-   * Recomputes the distance grid when the map changed, at most once per `minIntervalMs`; a
-   * new grid (another epoch or size) at once, so the old one's heat is never shown on it.
+   * Asks for the distance field when the map changed, at most once per `minIntervalMs` and
+   * one request at a time; for a new grid (another epoch or size) at once, and the old grid's
+   * heat is hidden until the new one's arrives.
    * @param {GridMap} map
    * @param {number} nowMs
    * @param {number} [minIntervalMs]
@@ -135,25 +141,41 @@ export class HeatImage {
   refresh(map, nowMs, minIntervalMs = 1000) {
     const newGrid = map.epoch !== this.computedEpoch
       || this.canvas?.width !== map.width || this.canvas?.height !== map.height;
-    const stale = newGrid || map.version !== this.computedVersion;
-    if (!stale || (!newGrid && nowMs - this.lastComputeMs < minIntervalMs)) return;
-    const t0 = performance.now();
-    const dist = obstacleDistanceM(map);
-    if (!this.canvas || this.canvas.width !== map.width || this.canvas.height !== map.height) {
-      this.canvas = makeCanvas(map.width, map.height);
-    }
-    const img = new ImageData(map.width, map.height);
-    const words = new Uint32Array(img.data.buffer);
-    for (let cy = 0; cy < map.height; cy++) {
-      const src = cy * map.width, dst = (map.height - 1 - cy) * map.width;
-      for (let cx = 0; cx < map.width; cx++) {
-        words[dst + cx] = heatColour(dist[src + cx]);
-      }
-    }
-    /** @type {CanvasRenderingContext2D} */ (this.canvas.getContext('2d')).putImageData(img, 0, 0);
-    this.computedVersion = map.version;
-    this.computedEpoch = map.epoch;
+    if (newGrid) this.canvas = null;
+    // The field may come from a newer map than the page has yet.
+    const stale = newGrid || map.version > this.computedVersion;
+    // A new grid's field is asked for at once, and again ten times a second until it comes.
+    const interval = newGrid ? 100 : minIntervalMs;
+    if (!stale || this.pending || nowMs - this.lastComputeMs < interval) return;
+    this.pending = true;
     this.lastComputeMs = nowMs;
-    this.computeMs = performance.now() - t0;
+    const t0 = performance.now();
+    this.fetchField()
+      .then((buf) => {
+        const field = decodeDistanceField(buf);
+        // A field of another grid than the page's is dropped; the next refresh asks again.
+        if (field.epoch !== map.epoch || field.width !== map.width || field.height !== map.height) return;
+        this.#paint(field);
+        this.computeMs = performance.now() - t0;
+      })
+      .catch(() => { /* the next refresh asks again */ })
+      .finally(() => { this.pending = false; });
+  }
+
+  /** @param {import('./protocol.js').DistanceField} field */
+  #paint(field) {
+    const { width, height, distancesM } = field;
+    const canvas = this.canvas?.width === width && this.canvas.height === height
+      ? this.canvas : makeCanvas(width, height);
+    const img = new ImageData(width, height);
+    const words = new Uint32Array(img.data.buffer);
+    for (let cy = 0; cy < height; cy++) {
+      const src = cy * width, dst = (height - 1 - cy) * width;
+      for (let cx = 0; cx < width; cx++) words[dst + cx] = heatColour(distancesM[src + cx]);
+    }
+    /** @type {CanvasRenderingContext2D} */ (canvas.getContext('2d')).putImageData(img, 0, 0);
+    this.canvas = canvas;
+    this.computedVersion = field.version;
+    this.computedEpoch = field.epoch;
   }
 }

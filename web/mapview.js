@@ -52,6 +52,7 @@ const FIT_MIN_SIDE_M = 2;
  * @property {(x: number, y: number, theta: number | null) => void} onSetPose
  * @property {(info: CursorInfo | null) => void} onCursor
  * @property {(mode: ViewMode) => void} onViewMode
+ * @property {() => Promise<ArrayBuffer>} fetchDistanceField the server's obstacle distance field, for the heat map
  */
 
 export class MapView {
@@ -81,7 +82,7 @@ export class MapView {
     /** @type {{x: number, y: number, theta: number | null} | null} the last goal this page sent */
     this.sentGoal = null;
     this.mapImage = new MapImage();
-    this.heatImage = new HeatImage();
+    this.heatImage = new HeatImage(handlers.fetchDistanceField);
     this.needsRender = true;
     /** Whether the view has been fitted to a map once. */
     this.fitted = false;

@@ -1,7 +1,8 @@
 // @ts-check
 /**
- * The WebSocket's binary frames (docs/api.md, "Binary frames"), decoded without the DOM, and
- * the landmarks' JSON made into one shape (`decodeLandmark`).
+ * The WebSocket's binary frames (docs/api.md, "Binary frames") and `GET /api/map/distance`'s
+ * field in the keyframe's layout, decoded without the DOM; and the landmarks' JSON made into
+ * one shape (`decodeLandmark`).
  *
  * Every frame starts with a 4-byte header whose byte 0 is the type. Numbers are little-endian.
  * Decoders check lengths and throw a `FrameError` on a frame that does not fit its own header,
@@ -19,6 +20,8 @@ export const FRAME_DELTA = 2;
 export const FRAME_PARTICLES = 3;
 export const FRAME_SCAN = 4;
 export const FRAME_CAMERA = 5;
+/** `GET /api/map/distance`'s body; never a WebSocket frame. */
+export const FRAME_DISTANCE = 6;
 
 const KEYFRAME_HEADER_BYTES = 32;
 const DELTA_HEADER_BYTES = 16;
@@ -114,15 +117,17 @@ export function decodeFrame(buf) {
 }
 
 /**
+ * The keyframe's header (the distance field's too), its cells checked to follow it.
  * @param {ArrayBuffer} buf
- * @returns {GridMap}
+ * @param {string} what
+ * @returns {Omit<GridMap, 'cells'>}
  */
-export function decodeKeyframe(buf) {
-  expectAtLeast(buf, KEYFRAME_HEADER_BYTES, 'keyframe header');
+function gridHeader(buf, what) {
+  expectAtLeast(buf, KEYFRAME_HEADER_BYTES, `${what} header`);
   const v = new DataView(buf);
   const width = v.getUint32(12, true);
   const height = v.getUint32(16, true);
-  expectAtLeast(buf, KEYFRAME_HEADER_BYTES + width * height, `keyframe of ${width}×${height} cells`);
+  expectAtLeast(buf, KEYFRAME_HEADER_BYTES + width * height, `${what} of ${width}×${height} cells`);
   return {
     epoch: v.getUint32(4, true),
     version: v.getUint32(8, true),
@@ -131,8 +136,38 @@ export function decodeKeyframe(buf) {
     resolutionM: v.getFloat32(20, true),
     originXM: v.getFloat32(24, true),
     originYM: v.getFloat32(28, true),
-    cells: new Int8Array(buf.slice(KEYFRAME_HEADER_BYTES, KEYFRAME_HEADER_BYTES + width * height)),
   };
+}
+
+/**
+ * @param {ArrayBuffer} buf
+ * @returns {GridMap}
+ */
+export function decodeKeyframe(buf) {
+  const grid = gridHeader(buf, 'keyframe');
+  const end = KEYFRAME_HEADER_BYTES + grid.width * grid.height;
+  return { ...grid, cells: new Int8Array(buf.slice(KEYFRAME_HEADER_BYTES, end)) };
+}
+
+/**
+ * The obstacle distance field of `GET /api/map/distance` (the server's exact transform of the
+ * map of this epoch and version).
+ * @typedef {Omit<GridMap, 'cells'> & {distancesM: Float32Array}} DistanceField
+ */
+
+/**
+ * Every cell's distance to the nearest obstacle, m: a byte of centimetres each, 255 (2.55 m
+ * or more, or no obstacle at all) as Infinity.
+ * @param {ArrayBuffer} buf
+ * @returns {DistanceField}
+ */
+export function decodeDistanceField(buf) {
+  const type = frameType(buf);
+  if (type !== FRAME_DISTANCE) throw new FrameError(`a distance field has type ${FRAME_DISTANCE}, not ${type}`);
+  const grid = gridHeader(buf, 'distance field');
+  const cm = new Uint8Array(buf, KEYFRAME_HEADER_BYTES, grid.width * grid.height);
+  const distancesM = Float32Array.from(cm, (c) => (c === 255 ? Infinity : c / 100));
+  return { ...grid, distancesM };
 }
 
 /**

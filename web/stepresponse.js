@@ -1,8 +1,8 @@
 // @ts-check
 /**
- * The step response of the forward speed, run from the page: the server has no step-response
- * endpoint, so the dashboard teleops a step (0.3 m/s for 2 s of robot time), records the
- * telemetry stream meanwhile, and measures the response. `analyzeStep` is pure.
+ * The step response of the forward speed, run from the page: the dashboard teleops a step
+ * (0.3 m/s for 2 s of robot time) and records the telemetry stream meanwhile; the server
+ * measures the recording (`POST /api/step-response`, the analysis `botlab step-response` uses).
  * @module
  */
 
@@ -21,67 +21,6 @@ const TAIL_S = 0.6;
 const REPEAT_MS = 100;
 /** The robot's radius and a margin, beyond the distance the step drives. */
 const CLEARANCE_M = 0.15;
-const BAND = 0.05;
-
-/**
- * @typedef {object} StepMetrics
- * @property {number} onsetS robot time of the commanded step
- * @property {number} finalMps mean measured speed over the last quarter of the step
- * @property {number} riseTimeS 10 % → 90 % of the final value
- * @property {number} delayS onset → 10 %
- * @property {number} overshootPct above the final value, % of it (0 when there is none)
- * @property {number} peakMps
- * @property {number | null} settlingTimeS onset → the last time outside ±5 % of the final value; null if it never settled
- * @property {number} steadyStateErrorMps target − final
- */
-
-/**
- * @param {ArrayLike<number>} t robot time, s
- * @param {ArrayLike<number>} cmd commanded speed, m/s
- * @param {ArrayLike<number>} measured measured speed, m/s
- * @param {number} targetMps the step's height
- * @returns {{ok: true, metrics: StepMetrics} | {ok: false, reason: string}}
- */
-export function analyzeStep(t, cmd, measured, targetMps) {
-  const n = Math.min(t.length, cmd.length, measured.length);
-  let onset = -1;
-  for (let i = 0; i < n; i++) if (cmd[i] >= 0.05 * targetMps) { onset = i; break; }
-  if (onset < 0) return { ok: false, reason: 'the recording has no step in the command' };
-  let end = onset;
-  for (let i = onset; i < n && cmd[i] >= 0.5 * targetMps; i++) end = i;
-  const stepS = t[end] - t[onset];
-  if (end - onset < 8 || stepS <= 0) return { ok: false, reason: 'the step is too short to measure' };
-
-  const tailFrom = t[onset] + 0.75 * stepS;
-  let sum = 0, count = 0;
-  for (let i = onset; i <= end; i++) if (t[i] >= tailFrom) { sum += measured[i]; count++; }
-  const finalMps = sum / count;
-  if (!(finalMps > 0)) return { ok: false, reason: 'the robot did not move forward' };
-
-  let t10 = NaN, t90 = NaN, peak = -Infinity, lastOutside = -1;
-  for (let i = onset; i <= end; i++) {
-    const v = measured[i];
-    if (Number.isNaN(t10) && v >= 0.1 * finalMps) t10 = t[i];
-    if (Number.isNaN(t90) && v >= 0.9 * finalMps) t90 = t[i];
-    if (v > peak) peak = v;
-    if (Math.abs(v - finalMps) > BAND * finalMps) lastOutside = i;
-  }
-  if (Number.isNaN(t90)) return { ok: false, reason: 'the speed never reached 90 % of its final value' };
-  const settled = lastOutside < end;
-  return {
-    ok: true,
-    metrics: {
-      onsetS: t[onset],
-      finalMps,
-      riseTimeS: t90 - t10,
-      delayS: t10 - t[onset],
-      overshootPct: Math.max(0, ((peak - finalMps) / finalMps) * 100),
-      peakMps: peak,
-      settlingTimeS: settled ? (lastOutside < onset ? 0 : t[lastOutside + 1] - t[onset]) : null,
-      steadyStateErrorMps: targetMps - finalMps,
-    },
-  };
-}
 
 /**
  * How much straight, known-free room the step needs: its distance, the stop at the firmware's

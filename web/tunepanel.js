@@ -1,13 +1,14 @@
 // @ts-check
 /**
  * The Tune tab: live plots of commanded against measured wheel speeds and body velocities, the
- * step response (driven from the page), and the controller settings.
+ * step response (driven from the page, measured by the server), and the controller settings.
  * @module
  */
 
 import { byId, fmt, setFacts, setText } from './dom.js';
 import { StripChart, drawChart } from './plots.js';
-import { STEP_SPEED_MPS, analyzeStep, recordStep, stepBlocker } from './stepresponse.js';
+import { ApiError } from './api.js';
+import { STEP_SPEED_MPS, recordStep, stepBlocker } from './stepresponse.js';
 import { MOTION_STOP } from './teleop.js';
 import { PidForm } from './pidform.js';
 
@@ -105,7 +106,16 @@ export function setupTuning(app) {
     addEventListener(MOTION_STOP, onStop);
     try {
       const rec = await recordStep(api, state.telemetry, { signal: stop.signal });
-      const result = analyzeStep(rec.t, rec.cmd, rec.measured, STEP_SPEED_MPS);
+      /** @type {import('./types.js').StepMetrics | null} */
+      let metrics = null;
+      let reason = '';
+      try {
+        metrics = await api.stepResponse(rec, STEP_SPEED_MPS);
+      } catch (e) {
+        // 422: a recording with nothing to measure; anything else fails the step.
+        if (!(e instanceof ApiError && e.status === 422)) throw e;
+        reason = e.message;
+      }
       stepCanvas.hidden = false;
       const t0 = rec.t[0] ?? 0;
       const xs = rec.t.map((t) => t - t0);
@@ -116,24 +126,24 @@ export function setupTuning(app) {
           { label: 'commanded', colour: CMD, dashed: true, xs, ys: rec.cmd, from: 0, to: xs.length },
           { label: 'measured', colour: MEAS, xs, ys: rec.measured, from: 0, to: xs.length },
         ],
-        markers: result.ok ? [{ x: result.metrics.onsetS - t0, label: 'step' }] : [],
+        markers: metrics ? [{ x: metrics.onset_s - t0, label: 'step' }] : [],
       });
-      if (result.ok) {
-        const m = result.metrics;
+      if (metrics) {
+        const m = metrics;
         setFacts(stepResult, [
-          ['rise time (10–90 %)', `${fmt(m.riseTimeS * 1000, 0)} ms`],
-          ['overshoot', `${fmt(m.overshootPct, 1)} %`],
-          ['settling (±5 %)', m.settlingTimeS === null ? 'did not settle' : `${fmt(m.settlingTimeS * 1000, 0)} ms`],
-          ['delay to 10 %', `${fmt(m.delayS * 1000, 0)} ms`],
-          ['final speed', `${fmt(m.finalMps, 3)} m/s (error ${fmt(m.steadyStateErrorMps * 1000, 0)} mm/s)`],
-          ['peak', `${fmt(m.peakMps, 3)} m/s`],
+          ['rise time (10–90 %)', `${fmt(m.rise_time_s * 1000, 0)} ms`],
+          ['overshoot', `${fmt(m.overshoot_pct, 1)} %`],
+          ['settling (±5 %)', m.settling_time_s === null ? 'did not settle' : `${fmt(m.settling_time_s * 1000, 0)} ms`],
+          ['delay to 10 %', `${fmt(m.delay_s * 1000, 0)} ms`],
+          ['final speed', `${fmt(m.final_mps, 3)} m/s (error ${fmt(m.steady_state_error_mps * 1000, 0)} mm/s)`],
+          ['peak', `${fmt(m.peak_mps, 3)} m/s`],
         ]);
-        stepResult.dataset.riseTimeS = String(m.riseTimeS);
-        stepResult.dataset.overshootPct = String(m.overshootPct);
-        setText(stepStatus, `Done: ${rec.t.length} samples`);
+        stepResult.dataset.riseTimeS = String(m.rise_time_s);
+        stepResult.dataset.overshootPct = String(m.overshoot_pct);
+        setText(stepStatus, `Done: ${rec.t.length} samples, measured by the server`);
       } else {
         setFacts(stepResult, []);
-        setText(stepStatus, `Recorded, but: ${result.reason}`);
+        setText(stepStatus, `Recorded, but: ${reason}`);
       }
     } catch (e) {
       setText(stepStatus, `Step failed: ${e instanceof Error ? e.message : e}`);

@@ -138,6 +138,19 @@
  */
 
 /**
+ * `POST /api/step-response`'s answer: the server's measures of a recorded step.
+ * @typedef {object} StepMetrics
+ * @property {number} onset_s robot time of the commanded step
+ * @property {number} final_mps mean measured speed over the step's last quarter
+ * @property {number} rise_time_s 10 % → 90 % of the final value
+ * @property {number} delay_s onset → 10 %
+ * @property {number} overshoot_pct above the final value, % of it (0 when there is none)
+ * @property {number} peak_mps
+ * @property {number | null} settling_time_s onset → the last time outside ±5 % of the final value; null if it never settled
+ * @property {number} steady_state_error_mps target − final
+ */
+
+/**
  * @typedef {{type: 'pose', pose: {pose: Pose, odometry: Pose, truth: Pose | null, time_us: number, published_us: number}}
  *   | {type: 'status', status: Status}
  *   | {type: 'path', path: Pose[]}

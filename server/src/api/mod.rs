@@ -37,7 +37,7 @@ const JSON_LIMIT: usize = 64 * 1024;
 /// Largest `.map` upload, bytes (an 800 × 800 course map is about 2.6 MB of text).
 const MAP_LIMIT: usize = 16 * 1024 * 1024;
 /// Largest recorded step, bytes: `rest::MAX_STEP_SAMPLES` samples of three numbers as
-/// JavaScript prints them (the dashboard's 2.6 s step is about 40 KB).
+/// JavaScript prints them (the dashboard's 2.6 s step is about 35 KB).
 const STEP_LIMIT: usize = 256 * 1024;
 /// Longest an `/api` request may take, its body's upload included: a stalled client or a
 /// stuck robot loop frees its connection.

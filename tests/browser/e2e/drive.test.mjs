@@ -97,16 +97,30 @@ describe('driving and tuning', () => {
   it('the step response: a 0.3 m/s step run from the page, with its rise time and overshoot', async () => {
     const { page } = suite.dash;
     await page.click('[data-tab="tune"]');
-    await page.click('#step-run');
+    const isAnalysis = (/** @type {import('playwright-core').Request} */ r) => r.url().endsWith('/api/step-response');
+    const [analysis] = await Promise.all([
+      page.waitForRequest(isAnalysis, { timeout: 20000 }),
+      page.click('#step-run'),
+    ]);
     await page.waitForSelector('#step-result[data-rise-time-s]', { timeout: 20000 });
     const result = await page.evaluate(() => {
       const d = /** @type {HTMLElement} */ (document.getElementById('step-result')).dataset;
       return { riseTimeS: d.riseTimeS, overshootPct: d.overshootPct };
     });
-    console.log(`# step response (client-side, 0.3 m/s): rise time ${(Number(result.riseTimeS) * 1000).toFixed(0)} ms, overshoot ${Number(result.overshootPct).toFixed(1)} %`);
+    const recording = analysis.postDataJSON();
+    console.log(`# step response (0.3 m/s, ${recording.t.length} samples, ${analysis.postData()?.length} bytes, measured by the server): rise time ${(Number(result.riseTimeS) * 1000).toFixed(0)} ms, overshoot ${Number(result.overshootPct).toFixed(1)} %`);
     const rise = Number(result.riseTimeS);
     assert.ok(rise > 0 && rise < 1, `rise time ${rise} s`);
-    assert.ok(Number(result.overshootPct) >= 0);
+    // The page shows the server's measures of what it recorded: the same samples posted again
+    // give the same overshoot.
+    const again = await rest(suite.server.url, 'POST', '/api/step-response', recording);
+    assert.equal(again.status, 200, JSON.stringify(again.json));
+    const overshoot = Number(result.overshootPct);
+    assert.ok(Math.abs(overshoot - again.json.overshoot_pct) < 1e-9, `page ${overshoot} % vs server ${again.json.overshoot_pct} %`);
+    assert.ok(Math.abs(rise - again.json.rise_time_s) < 1e-9, `page ${rise} s vs server ${again.json.rise_time_s} s`);
+    // The simulated robot's wheel loops follow a 0.3 m/s step closely.
+    assert.ok(overshoot >= 0 && overshoot < 25, `overshoot ${overshoot} %`);
+    assert.ok(Math.abs(again.json.final_mps - 0.3) < 0.05, `final speed ${again.json.final_mps} m/s`);
     assert.equal(await page.isHidden('#plot-step'), false);
     await page.locator('#plot-step').scrollIntoViewIfNeeded();
     await screenshot(page, '11-step-response');

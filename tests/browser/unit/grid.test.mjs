@@ -4,7 +4,7 @@
 import { describe, it } from 'node:test';
 import assert from 'node:assert/strict';
 import {
-  cellCenter, cellIndexAt, cellState, countCells, freeDistanceAheadM, knownBounds, obstacleDistanceM, worldToCell,
+  cellCenter, cellIndexAt, cellState, countCells, freeDistanceAheadM, knownBounds, worldToCell,
 } from '../../../web/grid.js';
 
 /**
@@ -47,28 +47,6 @@ describe('cells', () => {
     assert.ok(Math.abs(b.minX + 0.8) < 1e-9 && Math.abs(b.maxX + 0.6) < 1e-9);
     assert.ok(Math.abs(b.minY - 2.1) < 1e-9 && Math.abs(b.maxY - 2.3) < 1e-9);
     assert.equal(knownBounds(drawn(['   '])), null);
-  });
-});
-
-describe('obstacle distance', () => {
-  it('is the exact Euclidean distance to the nearest occupied cell', () => {
-    // A seeded random grid against brute force.
-    let s = 12345;
-    const rand = () => ((s = (s * 1103515245 + 12345) % 2147483648) / 2147483648);
-    const rows = Array.from({ length: 23 }, () => Array.from({ length: 31 }, () => (rand() < 0.04 ? '#' : '.')).join(''));
-    const map = drawn(rows, 0.05);
-    const dist = obstacleDistanceM(map);
-    const occupied = [];
-    for (let i = 0; i < map.cells.length; i++) if (map.cells[i] > 0) occupied.push([i % map.width, Math.floor(i / map.width)]);
-    for (let i = 0; i < map.cells.length; i++) {
-      const cx = i % map.width, cy = Math.floor(i / map.width);
-      const best = Math.min(...occupied.map(([ox, oy]) => Math.hypot(ox - cx, oy - cy))) * 0.05;
-      assert.ok(Math.abs(dist[i] - best) < 1e-6, `cell ${cx},${cy}: ${dist[i]} vs ${best}`);
-    }
-  });
-
-  it('is infinite on a map without obstacles', () => {
-    assert.ok(obstacleDistanceM(drawn(['...', '. .'])).every((d) => d === Infinity));
   });
 });
 

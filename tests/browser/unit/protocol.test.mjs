@@ -5,7 +5,7 @@
 import { describe, it } from 'node:test';
 import assert from 'node:assert/strict';
 import {
-  FrameError, STREAMS, applyDelta, decodeCameraFrame, decodeDelta, decodeFrame, decodeKeyframe, decodeLandmark,
+  FrameError, STREAMS, applyDelta, decodeCameraFrame, decodeDelta, decodeDistanceField, decodeFrame, decodeKeyframe, decodeLandmark,
   decodeLandmarks, decodeParticles, decodeScan, frameType, point, sameCameraSeq,
 } from '../../../web/protocol.js';
 import { encodeCameraFrame, encodeDelta, encodeKeyframe, encodeParticles, encodeScan, syntheticMaze } from '../../../web/synthetic.js';
@@ -56,6 +56,26 @@ describe('keyframes', () => {
   it('refuse a frame shorter than its header says', () => {
     assert.throws(() => decodeKeyframe(handMadeKeyframe().slice(0, 36)), FrameError);
     assert.throws(() => decodeKeyframe(new ArrayBuffer(20)), FrameError);
+  });
+});
+
+describe('the distance field', () => {
+  it('has the keyframe header with type 6 and centimetres per cell, 255 for far or none', () => {
+    const buf = handMadeKeyframe();
+    new DataView(buf).setUint8(0, 6);
+    new Uint8Array(buf, 32).set([0, 5, 255, 7, 60, 254]);
+    const field = decodeDistanceField(buf);
+    const { distancesM, ...header } = field;
+    const { cells: _cells, ...keyframeHeader } = decodeKeyframe(handMadeKeyframe());
+    assert.deepEqual(header, keyframeHeader);
+    assert.deepEqual([...distancesM].map((d) => (d === Infinity ? d : Math.round(d * 100))), [0, 5, Infinity, 7, 60, 254]);
+  });
+
+  it('refuses a keyframe and a truncated field', () => {
+    assert.throws(() => decodeDistanceField(handMadeKeyframe()), FrameError);
+    const buf = handMadeKeyframe();
+    new DataView(buf).setUint8(0, 6);
+    assert.throws(() => decodeDistanceField(buf.slice(0, 36)), FrameError);
   });
 });
 
