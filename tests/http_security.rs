@@ -505,24 +505,18 @@ async fn a_network_bind_serves_any_host_name_with_the_token() {
     let token = server.token.clone().expect("a generated token");
     let host = format!("robot.lab:{}", server.addr.port());
     let bearer = format!("Bearer {token}");
-    let r = http(
-        server.addr,
-        "GET",
-        "/api/status",
-        &[("Host", host.as_str()), ("Authorization", bearer.as_str())],
-        b"",
-    )
-    .await;
-    r.assert_ok();
-    let r = http(
-        server.addr,
-        "GET",
-        "/api/status",
-        &[("Host", host.as_str())],
-        b"",
-    )
-    .await;
-    assert_eq!(r.status, 401, "{}", r.text());
+    for (auth, status) in [(Some(bearer.as_str()), 200), (None, 401)] {
+        let mut headers = vec![("Host", host.as_str())];
+        headers.extend(auth.map(|a| ("Authorization", a)));
+        let r = http(server.addr, "GET", "/api/status", &headers, b"").await;
+        assert_eq!(
+            r.status,
+            status,
+            "with the token: {}; {}",
+            auth.is_some(),
+            r.text()
+        );
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

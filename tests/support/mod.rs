@@ -1,5 +1,5 @@
-//! What the system tests share: the server as a child process (killed when dropped), a small
-//! HTTP/1.1 client, a WebSocket client and the client side of the binary map frames.
+//! What the system tests share: the server as a child process (killed when dropped), requests
+//! through ureq, a WebSocket client (tungstenite) and the client side of the binary map frames.
 
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
@@ -7,8 +7,6 @@ use std::net::SocketAddr;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc::{channel, Receiver};
 use std::time::{Duration, Instant};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::{self, Message};
 
 /// A running `botlab serve`, killed and reaped when dropped.
@@ -313,7 +311,7 @@ pub struct Reply {
     pub status: u16,
     /// Headers, names lower-cased.
     pub headers: Vec<(String, String)>,
-    /// The body, de-chunked.
+    /// The body.
     pub body: Vec<u8>,
 }
 
@@ -371,7 +369,12 @@ impl Reply {
     }
 }
 
-/// One HTTP/1.1 request with `Connection: close`, read to EOF.
+/// How long one request may take, its answer read to the end.
+const REQUEST_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// One HTTP/1.1 request through ureq, on a blocking thread. A caller's own `Host` replaces the
+/// address's; the body is sent as given (so it may be malformed), with a `Content-Length`
+/// unless it is empty on a method that takes none. Any status is an answer.
 pub async fn http(
     addr: SocketAddr,
     method: &str,
@@ -379,129 +382,59 @@ pub async fn http(
     headers: &[(&str, &str)],
     body: &[u8],
 ) -> Reply {
-    let exchange = async {
-        let mut stream = TcpStream::connect(addr).await.expect("connects");
-        // A caller's own Host replaces the default one.
-        let mut head = if headers.iter().any(|(k, _)| k.eq_ignore_ascii_case("host")) {
-            format!("{method} {target} HTTP/1.1\r\nConnection: close\r\n")
-        } else {
-            format!("{method} {target} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n")
-        };
+    let what = format!("{method} {target}");
+    let request = {
+        let mut builder = ureq::http::Request::builder()
+            .method(method)
+            .uri(format!("http://{addr}{target}"));
         for (k, v) in headers {
-            head.push_str(&format!("{k}: {v}\r\n"));
+            builder = builder.header(*k, *v);
         }
-        if !body.is_empty() || matches!(method, "POST" | "PUT" | "PATCH") {
-            head.push_str(&format!("Content-Length: {}\r\n", body.len()));
-        }
-        head.push_str("\r\n");
-        let mut request = head.into_bytes();
-        request.extend_from_slice(body);
-        let (mut rd, mut wr) = stream.split();
-        // Written while the answer is read: a server refusing a large body may answer and
-        // close before reading all of it.
-        let write = async {
-            let _ = wr.write_all(&request).await;
-            std::future::pending::<()>().await
-        };
-        let read = async {
-            let mut raw = Vec::new();
-            let mut buf = vec![0u8; 64 * 1024];
-            loop {
-                match rd.read(&mut buf).await {
-                    Ok(0) => break,
-                    Ok(n) => raw.extend_from_slice(&buf[..n]),
-                    // A reset after the response arrived (unread request bytes) ends it too.
-                    Err(_) if !raw.is_empty() => break,
-                    Err(e) => panic!("{method} {target}: reading the response failed: {e}"),
-                }
-            }
-            raw
-        };
-        let raw = tokio::select! {
-            raw = read => raw,
-            () = write => unreachable!("the writer never finishes"),
-        };
-        parse_response(&raw)
+        builder
+            .body(body.to_vec())
+            .unwrap_or_else(|e| panic!("{what}: not a request: {e}"))
     };
-    tokio::time::timeout(Duration::from_secs(20), exchange)
-        .await
-        .unwrap_or_else(|_| panic!("{method} {target}: no answer within 20 s"))
-}
-
-fn parse_response(mut raw: &[u8]) -> Reply {
-    // Skip interim responses (`100 Continue`).
-    while raw.starts_with(b"HTTP/1.1 1") {
-        let end = raw
-            .windows(4)
-            .position(|w| w == b"\r\n\r\n")
-            .expect("an interim response ends");
-        raw = &raw[end + 4..];
-    }
-    let end = raw
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .unwrap_or_else(|| panic!("no end of headers in {:?}", String::from_utf8_lossy(raw)));
-    let head = std::str::from_utf8(&raw[..end]).expect("headers are UTF-8");
-    let mut lines = head.split("\r\n");
-    let status_line = lines.next().expect("a status line");
-    let mut parts = status_line.splitn(3, ' ');
-    assert!(
-        parts.next().is_some_and(|v| v.starts_with("HTTP/1.")),
-        "bad status line {status_line:?}"
-    );
-    let status: u16 = parts
-        .next()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("bad status line {status_line:?}"));
-    let headers: Vec<(String, String)> = lines
-        .filter_map(|l| l.split_once(':'))
-        .map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string()))
-        .collect();
-    let rest = &raw[end + 4..];
-    let find = |name: &str| {
-        headers
+    let exchange = tokio::task::spawn_blocking(move || {
+        let agent: ureq::Agent = ureq::Agent::config_builder()
+            .http_status_as_error(false)
+            .max_redirects(0)
+            .timeout_global(Some(REQUEST_TIMEOUT))
+            .build()
+            .into();
+        let (parts, body) = request.into_parts();
+        let bodyless =
+            body.is_empty() && matches!(parts.method.as_str(), "GET" | "HEAD" | "DELETE");
+        let mut response = if bodyless {
+            agent.run(ureq::http::Request::from_parts(parts, ()))
+        } else {
+            agent.run(ureq::http::Request::from_parts(parts, body))
+        }?;
+        let headers = response
+            .headers()
             .iter()
-            .find(|(k, _)| k == name)
-            .map(|(_, v)| v.as_str())
-    };
-    let body = if find("transfer-encoding").is_some_and(|v| v.eq_ignore_ascii_case("chunked")) {
-        dechunk(rest)
-    } else if let Some(len) = find("content-length") {
-        let len: usize = len.parse().expect("a numeric content-length");
-        assert!(
-            rest.len() >= len,
-            "body shorter ({}) than content-length {len}",
-            rest.len()
-        );
-        rest[..len].to_vec()
-    } else {
-        rest.to_vec()
-    };
-    Reply {
-        status,
-        headers,
-        body,
-    }
-}
-
-fn dechunk(mut data: &[u8]) -> Vec<u8> {
-    let mut out = Vec::new();
-    loop {
-        let line_end = data
-            .windows(2)
-            .position(|w| w == b"\r\n")
-            .expect("a chunk size line");
-        let line = std::str::from_utf8(&data[..line_end]).expect("chunk size is text");
-        let size_hex = line.split(';').next().unwrap_or("").trim();
-        let size = usize::from_str_radix(size_hex, 16).expect("a hex chunk size");
-        data = &data[line_end + 2..];
-        if size == 0 {
-            return out;
-        }
-        assert!(data.len() >= size + 2, "truncated chunk");
-        out.extend_from_slice(&data[..size]);
-        data = &data[size + 2..];
-    }
+            .map(|(k, v)| {
+                (
+                    k.as_str().to_string(),
+                    String::from_utf8_lossy(v.as_bytes()).into_owned(),
+                )
+            })
+            .collect();
+        let body = response
+            .body_mut()
+            .with_config()
+            .limit(u64::MAX)
+            .read_to_vec()?;
+        Ok::<_, ureq::Error>(Reply {
+            status: response.status().as_u16(),
+            headers,
+            body,
+        })
+    });
+    tokio::time::timeout(REQUEST_TIMEOUT, exchange)
+        .await
+        .unwrap_or_else(|_| panic!("{what}: no answer within {REQUEST_TIMEOUT:?}"))
+        .unwrap_or_else(|e| panic!("{what}: the request task failed: {e}"))
+        .unwrap_or_else(|e| panic!("{what}: {e}"))
 }
 
 /// What the WebSocket client receives.
