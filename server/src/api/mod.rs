@@ -20,7 +20,7 @@ use axum::http::uri::Authority;
 use axum::http::{header, Method, StatusCode, Uri};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post, put};
+use axum::routing::{get, post, put, MethodRouter};
 use axum::{Json, Router};
 use serde::de::DeserializeOwned;
 use serde_json::json;
@@ -358,6 +358,20 @@ async fn not_found() -> ApiError {
     ApiError::new(StatusCode::NOT_FOUND, "not_found", "no such endpoint")
 }
 
+/// `route` with its own body limit and content types.
+fn limited(
+    route: MethodRouter<Arc<AppState>>,
+    limit: usize,
+    accepts: Accepts,
+) -> MethodRouter<Arc<AppState>> {
+    route
+        .route_layer(RequestBodyLimitLayer::new(limit))
+        .route_layer(middleware::from_fn_with_state(
+            accepts,
+            require_content_type,
+        ))
+}
+
 /// The whole application.
 pub fn router(state: Arc<AppState>) -> Router {
     let token = || middleware::from_fn_with_state(Arc::clone(&state), require_token);
@@ -380,7 +394,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/localization", post(rest::localization))
         .route("/slam/mode", put(rest::slam_mode))
         .route("/slam/reset", post(rest::slam_reset))
-        // Route layers: the routes above, not /map below.
+        // Route layers: the routes above, not the two below with limits of their own.
         .route_layer(RequestBodyLimitLayer::new(JSON_LIMIT))
         .route_layer(middleware::from_fn_with_state(
             Accepts::Json,
@@ -388,21 +402,11 @@ pub fn router(state: Arc<AppState>) -> Router {
         ))
         .route(
             "/step-response",
-            post(rest::step_response)
-                .route_layer(RequestBodyLimitLayer::new(STEP_LIMIT))
-                .route_layer(middleware::from_fn_with_state(
-                    Accepts::Json,
-                    require_content_type,
-                )),
+            limited(post(rest::step_response), STEP_LIMIT, Accepts::Json),
         )
         .route(
             "/map",
-            put(rest::put_map)
-                .route_layer(RequestBodyLimitLayer::new(MAP_LIMIT))
-                .route_layer(middleware::from_fn_with_state(
-                    Accepts::MapText,
-                    require_content_type,
-                )),
+            limited(put(rest::put_map), MAP_LIMIT, Accepts::MapText),
         )
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)

@@ -33,7 +33,7 @@ pub struct MeasureCli {
 /// Which robot the robot tools drive, and how they report.
 #[derive(clap::Args, Debug)]
 pub struct RobotCli {
-    /// Use the simulated robot (the real one comes with the serial link).
+    /// Use the simulated robot (the robot tools drive no real one yet).
     #[arg(long)]
     pub sim: bool,
     /// Seed of the simulator's noise.
