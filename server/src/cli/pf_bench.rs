@@ -1,17 +1,49 @@
 //! `botlab pf-bench`: the time of one full particle filter update (action model, sensor model,
 //! resampling) on a real scan and map, per particle count (the BotLab report's Table VII).
 
-use super::slam::{load_log, ScanLatencyArg, TruthTiming};
+use super::slam::load_log;
 use crate::files::read_map;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::Summary;
 use robot_core::localization::{LikelihoodField, OdometryModel, ParticleFilter, PreparedScan};
 use robot_core::logs::LcmChannels;
 use robot_core::scan::pose_at;
-use robot_core::slam::SlamConfig;
+use robot_core::slam::prepare::{ScanLatencyChoice, TruthFrame, TruthOffsetChoice, TruthTiming};
+use robot_core::slam::{Preparation, SlamConfig};
 use serde::Serialize;
-use std::path::Path;
+use std::path::PathBuf;
 use std::time::Instant;
+
+/// `botlab pf-bench`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct PfBenchCli {
+    /// Particle counts, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "100,500,1000,4000,5000,10000",
+        value_parser = clap::value_parser!(u32).range(1..=1_000_000)
+    )]
+    particles: Vec<u32>,
+    /// Worker threads for the sensor model.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+    threads: u32,
+    /// The log to take the scan from.
+    #[arg(
+        long,
+        default_value = "tests/data/lcm/sweep_drive_square_10mx10m_5cm.log"
+    )]
+    log: PathBuf,
+    /// The map to score on.
+    #[arg(
+        long,
+        default_value = "tests/data/lcm/sweep_drive_square_10mx10m_5cm.map"
+    )]
+    map: PathBuf,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
 
 /// Updates timed per particle count.
 const ITERATIONS: usize = 30;
@@ -30,21 +62,19 @@ struct Report {
     results: Vec<Row>,
 }
 
-/// Runs the benchmark on scan `scan_index` of `log` against `map`.
-pub fn run(
-    log_path: &Path,
-    map_path: &Path,
-    counts: &[usize],
-    threads: usize,
-    json: bool,
-) -> Result<bool> {
-    let log = load_log(
-        log_path,
-        LcmChannels::default(),
-        TruthTiming::Odometry,
-        ScanLatencyArg::Seconds(0.0),
-    )?
-    .log;
+/// Runs the benchmark on the middle scan of `--log` against `--map`.
+pub fn run(cli: PfBenchCli) -> Result<bool> {
+    let (log_path, map_path, json) = (&cli.log, &cli.map, cli.json);
+    let threads = cli.threads as usize;
+    let how = Preparation {
+        scan_latency: ScanLatencyChoice::Seconds(0.0),
+        truth_timing: TruthTiming::Odometry,
+        truth_offset: TruthOffsetChoice::None,
+        truth_frame: TruthFrame::Logged,
+    };
+    let log = load_log(log_path, LcmChannels::default(), &how)?
+        .prepared
+        .log;
     let map = read_map(map_path)?;
     if log.scans.len() < 2 {
         bail!(
@@ -76,7 +106,7 @@ pub fn run(
         .build()
         .context("cannot start the worker threads")?;
     let mut results = Vec::new();
-    for &particles in counts {
+    for particles in cli.particles.iter().map(|&n| n as usize) {
         let mut filter = ParticleFilter::new(robot_core::localization::ParticleFilterConfig {
             particles,
             parallel: threads > 1,

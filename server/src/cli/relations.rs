@@ -1,15 +1,13 @@
 //! `botlab relations LOG RELATIONS`: full SLAM over a CARMEN log, scored with the Freiburg
 //! benchmark's relations metric.
 
-use super::slam::{
-    grid_around, initial_pose, load_log, load_slam_config, replay, write_poses, ScanLatencyArg,
-    TruthTiming,
-};
+use super::slam::{grid_around, load_log, replay, ReplayCli, Speed};
 use crate::files::read_text;
 use anyhow::{bail, Context, Result};
 use robot_core::eval::{parse_relations, relations_error, Summary};
 use robot_core::logs::LcmChannels;
-use robot_core::slam::{SlamConfig, SlamMode, Start};
+use robot_core::slam::prepare::{TruthFrame, TruthOffsetChoice, TruthTiming};
+use robot_core::slam::{Preparation, SlamConfig, SlamMode};
 use serde::Serialize;
 use std::path::PathBuf;
 
@@ -18,22 +16,16 @@ use std::path::PathBuf;
 /// `SlamConfig::refine_window_m`).
 const BENCHMARK_REFINE_WINDOW_M: f64 = 0.05;
 
-/// What `botlab relations` was asked to do.
-pub struct RelationsArgs {
-    /// The CARMEN log.
-    pub log: PathBuf,
+/// `botlab relations`'s arguments. Without `--slam-config`, estimates are refined by scan
+/// matching (`refine_window_m = 0.05`).
+#[derive(clap::Args, Debug)]
+pub struct RelationsCli {
+    /// The CARMEN log (optionally .gz).
+    log: PathBuf,
     /// The relations file.
-    pub relations: PathBuf,
-    /// Particle count.
-    pub particles: Option<usize>,
-    /// A TOML file of SLAM parameters.
-    pub slam_config: Option<PathBuf>,
-    /// The scans' latency behind the odometry.
-    pub scan_latency: ScanLatencyArg,
-    /// Where to write the poses.
-    pub out_poses: Option<PathBuf>,
-    /// Print JSON.
-    pub json: bool,
+    relations: PathBuf,
+    #[command(flatten)]
+    replay: ReplayCli,
 }
 
 #[derive(Serialize)]
@@ -60,13 +52,12 @@ struct Report {
     scan_latency_s: f64,
     trans_m: MeanStd,
     rot_deg: MeanStd,
-    wall_s: f64,
-    data_s: f64,
-    realtime_factor: f64,
+    #[serde(flatten)]
+    speed: Speed,
 }
 
 /// Runs `botlab relations`.
-pub fn run(args: RelationsArgs) -> Result<bool> {
+pub fn run(args: RelationsCli) -> Result<bool> {
     let (log_path, relations_path) = (&args.log, &args.relations);
     let relations = parse_relations(&read_text(relations_path)?)
         .with_context(|| format!("{}: invalid relations", relations_path.display()))?;
@@ -80,37 +71,31 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
             baseline: None,
             ..LcmChannels::default()
         },
-        TruthTiming::Stamps,
-        args.scan_latency,
-    )?;
-    let log = &loaded.log;
-    let mut config = match &args.slam_config {
-        Some(path) => load_slam_config(Some(path))?,
-        None => SlamConfig {
-            refine_window_m: Some(BENCHMARK_REFINE_WINDOW_M),
-            ..SlamConfig::default()
+        &Preparation {
+            scan_latency: args.replay.scan_latency,
+            truth_timing: TruthTiming::Stamps,
+            truth_offset: TruthOffsetChoice::None,
+            truth_frame: TruthFrame::Start,
         },
-    };
-    if let Some(n) = args.particles {
-        config.filter.particles = n;
-    }
-    config.validate()?;
+    )?;
+    let log = &loaded.prepared.log;
+    let config = args.replay.slam_config(SlamConfig {
+        refine_window_m: Some(BENCHMARK_REFINE_WINDOW_M),
+        ..SlamConfig::default()
+    })?;
     let map = grid_around(
         &log.odometry,
         f64::from(config.mapper.max_range_m) + 1.0,
         0.05,
     )?;
     let result = replay(
-        log,
+        &loaded,
         SlamMode::Full,
         config,
         map,
-        Start::At(initial_pose(log)?),
+        loaded.prepared.start(),
     );
-    if let Some(path) = &args.out_poses {
-        write_poses(path, &result.replay.estimates)?;
-    }
-    let wall_s = result.wall_s + loaded.latency_wall_s;
+    args.replay.write_poses(&result.replay.estimates)?;
     let error = relations_error(&result.replay.estimates, &relations).with_context(|| {
         format!(
             "no relation of {} matches a scan of {}",
@@ -123,14 +108,12 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
         unmatched: error.unmatched,
         loops_closed: result.replay.closures,
         map_conflicts: result.replay.map_conflicts,
-        scan_latency_s: loaded.scan_latency_s,
+        scan_latency_s: loaded.prepared.scan_latency_s,
         trans_m: error.translation_m.into(),
         rot_deg: error.rotation_deg.into(),
-        wall_s,
-        data_s: result.data_s,
-        realtime_factor: result.data_s / wall_s.max(1e-9),
+        speed: result.speed,
     };
-    if args.json {
+    if args.replay.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!(
@@ -145,11 +128,11 @@ pub fn run(args: RelationsArgs) -> Result<bool> {
             report.rot_deg.std
         );
         println!(
-            "scans {:.0} ms behind the odometry; wall {:.1} s (the latency estimate included) for {:.1} s of data: {:.1}× real time",
+            "scans {:.0} ms behind the odometry; wall {:.1} s (the log's preparation included) for {:.1} s of data: {:.1}× real time",
             report.scan_latency_s * 1e3,
-            report.wall_s,
-            report.data_s,
-            report.realtime_factor
+            report.speed.wall_s,
+            report.speed.data_s,
+            report.speed.realtime_factor
         );
     }
     Ok(true)
