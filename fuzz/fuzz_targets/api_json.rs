@@ -1,9 +1,10 @@
-//! The REST API's JSON bodies (the first byte picks the body), and for `PUT /api/pid` the
-//! checks the runtime makes before applying them: gains that pass drive a follower whose
-//! commands stay finite and inside the limits that passed.
+//! The REST API's JSON bodies (the first byte picks the body); for `PUT /api/pid` the checks
+//! the runtime makes before applying them: gains that pass drive a follower whose commands stay
+//! finite and inside the limits that passed; for `POST /api/step-response` the analysis, whose
+//! measures of a step it accepts are finite.
 #![no_main]
 
-use botlab_server::api::rest::{GoalBody, LocalizationBody, SlamModeBody, TeleopBody};
+use botlab_server::api::rest::{GoalBody, LocalizationBody, SlamModeBody, StepBody, TeleopBody};
 use botlab_server::runtime::PidSettings;
 use libfuzzer_sys::fuzz_target;
 use robot_core::control::{ControllerKind, MotionController};
@@ -13,14 +14,34 @@ fuzz_target!(|data: &[u8]| {
     let Some((&kind, body)) = data.split_first() else {
         return;
     };
-    match kind % 5 {
+    match kind % 6 {
         0 => drop(serde_json::from_slice::<GoalBody>(body)),
         1 => drop(serde_json::from_slice::<TeleopBody>(body)),
         2 => drop(serde_json::from_slice::<LocalizationBody>(body)),
         3 => drop(serde_json::from_slice::<SlamModeBody>(body)),
+        4 => step(body),
         _ => pid(body),
     }
 });
+
+fn step(body: &[u8]) {
+    let Ok(step) = serde_json::from_slice::<StepBody>(body) else {
+        return;
+    };
+    if let Ok(m) = step.measure() {
+        let measures = [
+            m.onset_s,
+            m.final_mps,
+            m.rise_time_s,
+            m.delay_s,
+            m.overshoot_pct,
+            m.peak_mps,
+            m.steady_state_error_mps,
+            m.settling_time_s.unwrap_or(0.0),
+        ];
+        assert!(measures.iter().all(|v| v.is_finite()), "{measures:?}");
+    }
+}
 
 fn pid(body: &[u8]) {
     let Ok(settings) = serde_json::from_slice::<PidSettings>(body) else {

@@ -409,19 +409,24 @@ pub struct StepBody {
 /// `POST /api/step-response`: the measures of a recorded step, by robot-core's analysis (the
 /// one `botlab step-response` uses), with its default settling band (±5 %).
 pub async fn step_response(ApiJson(b): ApiJson<StepBody>) -> Result<Json<StepMetrics>, ApiError> {
-    if b.t.len() > MAX_STEP_SAMPLES {
-        return Err(ApiError::bad_request(
-            "too_many_samples",
-            format!(
-                "{} samples; at most {MAX_STEP_SAMPLES} are measured",
-                b.t.len()
-            ),
-        ));
-    }
-    let config = StepAnalysisConfig::default();
-    analyze_step(&b.t, &b.cmd, &b.measured, b.target_mps, &config)
-        .map(Json)
-        .map_err(|e| {
+    b.measure().map(Json)
+}
+
+impl StepBody {
+    /// The step's measures, or why it cannot be measured.
+    pub fn measure(&self) -> Result<StepMetrics, ApiError> {
+        let b = self;
+        if b.t.len() > MAX_STEP_SAMPLES {
+            return Err(ApiError::bad_request(
+                "too_many_samples",
+                format!(
+                    "{} samples; at most {MAX_STEP_SAMPLES} are measured",
+                    b.t.len()
+                ),
+            ));
+        }
+        let config = StepAnalysisConfig::default();
+        analyze_step(&b.t, &b.cmd, &b.measured, b.target_mps, &config).map_err(|e| {
             let status = if e.is_malformed() {
                 StatusCode::BAD_REQUEST
             } else {
@@ -429,6 +434,7 @@ pub async fn step_response(ApiJson(b): ApiJson<StepBody>) -> Result<Json<StepMet
             };
             ApiError::new(status, e.code(), e.to_string())
         })
+    }
 }
 
 #[cfg(test)]
