@@ -148,7 +148,13 @@ impl From<ServeCli> for serve::ServeArgs {
 fn main() -> ExitCode {
     let args = Args::parse();
     // State changes on stderr; stdout stays for the address line and the tools' tables.
+    // RUST_LOG picks what is shown (`RUST_LOG=debug`, `RUST_LOG=info,tower_http=debug` for
+    // every request); state changes at info by default.
+    let filter = tracing_subscriber::EnvFilter::builder()
+        .with_default_directive(tracing::level_filters::LevelFilter::INFO.into())
+        .from_env_lossy();
     tracing_subscriber::fmt()
+        .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();

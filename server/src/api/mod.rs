@@ -31,6 +31,7 @@ use std::time::Duration;
 use tower_http::csrf::{CsrfLayer, ProtectionError};
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::TraceLayer;
 
 /// Largest JSON body, bytes.
 const JSON_LIMIT: usize = 64 * 1024;
@@ -433,7 +434,13 @@ pub fn router(state: Arc<AppState>) -> Router {
             Arc::clone(&state),
             check_host,
         ))
+        .layer(TraceLayer::new_for_http().make_span_with(request_span))
         .with_state(state)
+}
+
+/// A request's span: its method and path, never its query (which may carry the token).
+fn request_span(req: &axum::http::Request<axum::body::Body>) -> tracing::Span {
+    tracing::info_span!("request", method = %req.method(), path = req.uri().path())
 }
 
 #[cfg(test)]
