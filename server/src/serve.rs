@@ -154,13 +154,7 @@ async fn serve(args: ServeArgs) -> Result<bool> {
         ("sim", Some(world)) => {
             let view = CameraView::new(world, intrinsics, config.camera.mount, config.camera.sim)
                 .context("the simulated camera")?;
-            let rate_hz = config.camera.sim.rate_hz;
-            Some(Box::new(SimCamera::new(
-                view,
-                rate_hz,
-                args.seed,
-                pose.clone(),
-            )))
+            Some(Box::new(SimCamera::new(view, args.seed, pose.clone())))
         }
         (device, _) => Some(Box::new(V4l2Camera::open(
             std::path::Path::new(device),

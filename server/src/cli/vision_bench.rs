@@ -384,12 +384,7 @@ fn exploration(config: &RobotConfig, seed: u64, speed: f64, run_time_s: f64) -> 
         .enable_all()
         .build()?;
     let (status, landmarks) = rt.block_on(async {
-        let camera = SimCamera::new(
-            view,
-            config.camera.sim.rate_hz,
-            seed,
-            runtime.streams.pose.clone(),
-        );
+        let camera = SimCamera::new(view, seed, runtime.streams.pose.clone());
         let (_worker, streams) = PerceptionWorker::start(
             Box::new(camera),
             config.perception.clone(),

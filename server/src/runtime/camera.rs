@@ -84,15 +84,10 @@ pub struct SimCamera {
 }
 
 impl SimCamera {
-    /// A camera taking `rate_hz` frames per second of robot time (and at most per second of
-    /// wall time) of the simulator whose poses `pose` carries.
-    pub fn new(
-        view: CameraView,
-        rate_hz: f64,
-        seed: u64,
-        pose: watch::Receiver<PoseUpdate>,
-    ) -> Self {
-        let period_s = 1.0 / rate_hz.max(0.1);
+    /// A camera taking its view's `rate_hz` frames per second of robot time (and at most per
+    /// second of wall time) of the simulator whose poses `pose` carries.
+    pub fn new(view: CameraView, seed: u64, pose: watch::Receiver<PoseUpdate>) -> Self {
+        let period_s = 1.0 / view.config().rate_hz.max(0.1);
         SimCamera {
             view,
             pose,
@@ -175,7 +170,7 @@ mod tests {
         let view = CameraView::new(&world, small_camera(), CameraMount::default(), config)
             .expect("a valid camera");
         let (tx, rx) = watch::channel(PoseUpdate::default());
-        (SimCamera::new(view, rate_hz, 1, rx), tx)
+        (SimCamera::new(view, 1, rx), tx)
     }
 
     fn at(time_us: i64) -> PoseUpdate {

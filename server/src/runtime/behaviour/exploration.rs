@@ -49,7 +49,7 @@ impl Exploration {
     /// The explorer decides (when there is a map), the navigator drives.
     pub fn step(&mut self, ctx: &mut Context<'_>) -> Step {
         if let Some(map) = ctx.map {
-            if self.decide(ctx.now_us, ctx.pose, map, ctx) {
+            if self.decide(map, ctx) {
                 ctx.nav.cancel("exploration finished");
                 let why = self.explorer.transitions().last().map(|t| t.reason.clone());
                 return Step::Done(why.unwrap_or_else(|| "exploration finished".into()));
@@ -67,13 +67,8 @@ impl Exploration {
     }
 
     /// One decision of the explorer; true when it has finished.
-    fn decide(
-        &mut self,
-        now_us: i64,
-        pose: Pose2,
-        map: &Arc<MapSnapshot>,
-        ctx: &mut Context<'_>,
-    ) -> bool {
+    fn decide(&mut self, map: &Arc<MapSnapshot>, ctx: &mut Context<'_>) -> bool {
+        let (now_us, pose) = (ctx.now_us, ctx.pose);
         let (epoch, version, at) = self.seen;
         let map_changed = (map.epoch, map.version) != (epoch, version)
             && now_us.saturating_sub(at) >= self.frontier_period_us;

@@ -10,15 +10,13 @@ pub struct GoalFollowing;
 impl GoalFollowing {
     /// The navigator's command while it follows; done with its status once it stops.
     pub fn step(&mut self, ctx: &mut Context<'_>) -> Step {
-        if !ctx.nav.active() {
-            return Step::Done(format!("navigation {}", ctx.nav.status().name()));
-        }
-        let command = ctx.nav.step(ctx.pose, ctx.dt_s);
         if ctx.nav.active() {
-            Step::Drive(command)
-        } else {
-            Step::Done(format!("navigation {}", ctx.nav.status().name()))
+            let command = ctx.nav.step(ctx.pose, ctx.dt_s);
+            if ctx.nav.active() {
+                return Step::Drive(command);
+            }
         }
+        Step::Done(format!("navigation {}", ctx.nav.status().name()))
     }
 }
 
